@@ -1,0 +1,230 @@
+"""``chatmpc``: run, validate, interpret and chat. Exit codes: 0 ok, 2 bad input, 1 run failure.
+
+Heavy modules are imported inside the commands so that ``chatmpc --help`` answers at once.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+app = typer.Typer(
+    help="ChatMPC: retune a running model predictive controller by chatting with it.",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+
+EXIT_FAILURE, EXIT_BAD_INPUT = 1, 2
+
+SetOption = typer.Option(
+    None, "--set", metavar="KEY=VALUE", help="Override a config field, e.g. controller.horizon=30."
+)
+
+
+def _err(text: str) -> None:
+    typer.echo(text, err=True)
+
+
+def guarded(command):
+    """Turn bad input into exit 2 and run failures into exit 1, with a message, no traceback."""
+
+    @functools.wraps(command)
+    def wrapper(*args, **kwargs):
+        from chatmpc_core.errors import ConfigError
+
+        try:
+            return command(*args, **kwargs)
+        except ConfigError as exc:
+            _err("error: invalid input")
+            for problem in exc.problems:
+                _err(f"  {problem}")
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        except typer.Exit:
+            raise
+        except KeyboardInterrupt:
+            _err("interrupted")
+            raise typer.Exit(130) from None
+        except Exception as exc:
+            if os.environ.get("CHATMPC_DEBUG"):
+                raise
+            _err(f"error while running: {type(exc).__name__}: {exc}")
+            _err("(set CHATMPC_DEBUG=1 for the traceback)")
+            raise typer.Exit(EXIT_FAILURE) from None
+
+    return wrapper
+
+
+def _default_out(name: str) -> Path:
+    return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+@app.command()
+@guarded
+def run(
+    config: Path = typer.Argument(..., help="Experiment YAML file."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/NAME-TIME)."),
+    overrides: Optional[List[str]] = SetOption,
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Run an experiment and write its record."""
+    from chatmpc_core.experiment import load_experiment
+
+    exp = load_experiment(config, overrides)
+    _execute(exp, out or _default_out(exp.config.name), quiet=quiet)
+
+
+def _execute(exp, out: Path, quiet: bool, on_trial=None) -> dict:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from chatmpc_core.figures import draw_all
+    from chatmpc_core.record import RunRecord
+    from chatmpc_core.runtime import Runner
+
+    console = Console(stderr=True)
+    plugins = {
+        f"{kind}:{getattr(exp.config, kind).type}": exp.registry.get(kind, getattr(exp.config, kind).type).distribution
+        for kind in ("plant", "controller", "extractor", "updater", "user")
+    }
+    record = RunRecord(out, exp.raw.data, plugins)
+    console.print(f"[bold]{exp.config.name}[/]: writing the record to {out}")
+    progress = Progress(
+        TextColumn("trial {task.fields[trial]}"), BarColumn(), MofNCompleteColumn(),
+        console=console, transient=True, disable=quiet,
+    )
+    task = progress.add_task("steps", total=exp.config.runtime.max_steps, trial=1)
+
+    def advance(trial: int, step: int, total: int) -> None:
+        progress.update(task, completed=step, trial=trial)
+
+    def trial_done(stats) -> None:
+        progress.reset(task, total=exp.config.runtime.max_steps)
+        t = stats.as_dict()
+        dist = ", ".join(f"{k} {v:.2f}" for k, v in t["min_distance"].items())
+        console.print(
+            f"trial {t['index']}: {'reached the goal' if t['reached_goal'] else 'did not reach the goal'}"
+            f"{', COLLIDED with ' + ', '.join(t['collided_with']) if t['collided'] else ''}"
+            f" in {t['steps']} steps; min distance {dist}; solve {t['solve_time_ms']['median']:.2f} ms median"
+        )
+        if on_trial:
+            on_trial(stats)
+
+    runner = Runner(exp, record, progress=advance, on_trial=trial_done)
+    try:
+        with progress:
+            summary = runner.run()
+    finally:
+        if exp.config.output.figures and runner.trials:
+            draw_all(out, runner.summary(), runner.trials, exp.environment)
+    console.print(f"record: {out}")
+    return summary
+
+
+@app.command()
+@guarded
+def validate(
+    config: Path = typer.Argument(..., help="Experiment YAML file."),
+    overrides: Optional[List[str]] = SetOption,
+):
+    """Check a config (and build its components) without running it."""
+    from chatmpc_core.experiment import load_experiment
+
+    exp = load_experiment(config, overrides)
+    names = ", ".join(f"{s.name}={s.initial:g}" for s in exp.context.parameters)
+    typer.echo(f"{config}: valid ({exp.config.name}; θ: {names})")
+
+
+@app.command()
+@guarded
+def plugins(as_json: bool = typer.Option(False, "--json", help="Print JSON.")):
+    """List every registered component by kind, name and distribution."""
+    from chatmpc_core.registry import load_registry
+
+    registry = load_registry()
+    rows = [
+        {"kind": e.kind, "name": e.name, "plugin": e.plugin, "distribution": e.distribution}
+        for kind in registry.entries
+        for e in sorted(registry.entries[kind].values(), key=lambda e: e.name)
+    ]
+    failures = [{"plugin": f.plugin, "distribution": f.distribution, "reason": f.reason} for f in registry.failures]
+    if as_json:
+        typer.echo(json.dumps({"components": rows, "failures": failures}, indent=2))
+        return
+    for row in rows:
+        typer.echo(f"{row['kind']:<11} {row['name']:<20} {row['distribution']}")
+    for f in failures:
+        _err(f"failed to load plugin {f['plugin']!r} ({f['distribution']}): {f['reason']}")
+
+
+@app.command()
+@guarded
+def interpret(
+    config: Path = typer.Argument(..., help="Experiment YAML file."),
+    prompts: Optional[List[str]] = typer.Argument(None, help="Prompts, interpreted in order."),
+    file: Optional[Path] = typer.Option(None, "--file", help="A file with one prompt per line."),
+    as_json: bool = typer.Option(False, "--json", help="One JSON object per prompt."),
+    overrides: Optional[List[str]] = SetOption,
+):
+    """Run only the interpreter on prompts (θ accumulates across them)."""
+    from chatmpc_core.errors import ConfigError
+    from chatmpc_core.experiment import load_experiment
+
+    items = list(prompts or [])
+    if file is not None:
+        try:
+            items += [line.strip() for line in file.read_text(encoding="utf-8").splitlines() if line.strip()]
+        except OSError as exc:
+            raise ConfigError(f"{file}: cannot read ({exc.strerror})") from None
+    if not items:
+        raise ConfigError("give at least one prompt, or --file")
+    exp = load_experiment(config, overrides)
+    for prompt in items:
+        result = exp.interpreter.interpret(prompt)
+        if as_json:
+            typer.echo(json.dumps({
+                "prompt": result.prompt,
+                "intent": result.intent,
+                "marker": result.marker,
+                "confidence": result.confidence,
+                "understood": result.understood,
+                "command": result.command,
+                "theta": result.theta_after,
+                "reply": result.reply,
+            }, ensure_ascii=False))
+        else:
+            typer.echo(f"> {prompt}\n  {result.reply}")
+
+
+@app.command()
+@guarded
+def chat(
+    config: Path = typer.Argument(..., help="Experiment YAML file."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/NAME-TIME)."),
+    overrides: Optional[List[str]] = SetOption,
+):
+    """Talk to the controller between trials (the console user); 'quit' to stop."""
+    from chatmpc_core.experiment import load_experiment
+
+    sets = list(overrides or [])
+    if not any(s.startswith("runtime.trials=") for s in sets):
+        sets.append("runtime.trials=1000")
+    exp = load_experiment(config, sets, user_type="console")
+    names = ", ".join(f"θ_{k} = {v:g}" for k, v in exp.interpreter.theta.items())
+    typer.echo(f"{exp.config.name}: {names}. Say e.g. what you would like it to do differently.")
+    _execute(exp, out or _default_out(exp.config.name), quiet=True)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

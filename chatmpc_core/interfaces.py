@@ -1,0 +1,264 @@
+"""The parts of the ChatMPC loop (paper §II): plant, controller, intent extractor, updater, user.
+
+Every component is built as ``Component(params, context)``: ``params`` is an instance of the
+component's own pydantic ``Params`` model (validated from its YAML block), ``context`` holds what
+was built before it (environment, plant, the controller's parameters θ).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+
+class Params(BaseModel):
+    """Base of every component's parameters: unknown fields are errors, not silently ignored."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Component:
+    """Base of all components: holds the validated parameters."""
+
+    Params: ClassVar[type[Params]] = Params
+
+    def __init__(self, params: Params, context: "Context") -> None:
+        self.params = params
+        self.context = context
+
+
+# --- the world ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A disc in the plane. ``recognized``: whether the controller's sensors know about it."""
+
+    name: str
+    center: tuple[float, float]
+    radius: float
+    recognized: bool = True
+
+
+@dataclass(frozen=True)
+class Environment:
+    """What the experiment takes place in: obstacles and the goal region (a disc)."""
+
+    obstacles: tuple[Obstacle, ...] = ()
+    goal: tuple[float, float] = (0.0, 0.0)
+    goal_tolerance: float = 0.1
+
+    @property
+    def recognized(self) -> tuple[Obstacle, ...]:
+        return tuple(o for o in self.obstacles if o.recognized)
+
+
+# --- θ -----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One named controller parameter θ_i: its initial value θ0_i and the designer's bounds."""
+
+    name: str
+    initial: float
+    lower: float = -math.inf
+    upper: float = math.inf
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.lower <= self.initial <= self.upper:
+            raise ValueError(
+                f"parameter {self.name!r}: initial value {self.initial} is outside its bounds "
+                f"[{self.lower}, {self.upper}]"
+            )
+
+    def clamp(self, value: float) -> float:
+        return min(max(value, self.lower), self.upper)
+
+
+Theta = Mapping[str, float]
+Marker = Mapping[str, int]
+"""An update marker s ∈ {-1, 0, +1}^q, addressed by parameter name; absent names mean 0."""
+
+
+@dataclass(frozen=True)
+class Intent:
+    """What an extractor understood of a prompt."""
+
+    prompt: str
+    name: str | None
+    marker: dict[str, int]
+    confidence: float
+    understood: bool
+    description: str = ""
+
+    @classmethod
+    def not_understood(cls, prompt: str, confidence: float = 0.0) -> "Intent":
+        return cls(prompt=prompt, name=None, marker={}, confidence=confidence, understood=False)
+
+
+# --- components ----------------------------------------------------------------------------------
+
+
+class Plant(Component, ABC):
+    """P: x(k+1) = f(x(k), u(k)), z(k) = g(x(k), u(k)), step interval ``dt`` (Δt)."""
+
+    dt: float
+
+    @abstractmethod
+    def reset(self) -> np.ndarray:
+        """Put the plant in its initial state and return that state x(0)."""
+
+    @abstractmethod
+    def step(self, u: np.ndarray) -> np.ndarray:
+        """Apply u(k) for one step Δt and return x(k+1)."""
+
+    @abstractmethod
+    def position(self, x: np.ndarray) -> np.ndarray:
+        """Where the plant is in the plane (the part of z(k) the user watches)."""
+
+    def path(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray, samples: int) -> np.ndarray:
+        """Positions between x and x_next (``samples`` points, both ends included).
+
+        The default is the straight segment; a plant whose motion between samples is not a
+        segment overrides it, so collision checks see the continuous path.
+        """
+        t = np.linspace(0.0, 1.0, samples)[:, None]
+        return (1 - t) * self.position(x) + t * self.position(x_next)
+
+
+@dataclass
+class Action:
+    """A controller's answer for one step."""
+
+    u: np.ndarray
+    solve_time_ms: float
+    fallback: str | None = None
+    """None when the optimiser's answer is used; else which documented fallback produced u."""
+    status: str = "optimal"
+    plan: np.ndarray | None = None
+    """Predicted positions over the horizon, for figures and diagnostics."""
+
+
+class Controller(Component, ABC):
+    """C_θ: the MPC law. It declares its named parameters θ; θ changes apply at the next step."""
+
+    @abstractmethod
+    def parameters(self) -> Sequence[ParameterSpec]:
+        """The parameters θ this controller exposes to the interpreter."""
+
+    @abstractmethod
+    def set_theta(self, theta: Theta, x: np.ndarray) -> None:
+        """Use θ from the next call of ``act`` on; ``x`` is the plant state when it arrives
+        (a state-dependent reconfiguration, e.g. a virtual obstacle ahead of the car, needs it)."""
+
+    @abstractmethod
+    def reset(self, x0: np.ndarray) -> None:
+        """Start a new episode from x0 (forget warm starts)."""
+
+    @abstractmethod
+    def act(self, x: np.ndarray) -> Action:
+        """Compute u(k|k) for state x(k). Never raises on solver failure: use a fallback."""
+
+    def obstacles(self) -> Sequence[Obstacle]:
+        """Obstacles the controller avoids now (recognised and virtual), for figures."""
+        return self.context.environment.recognized
+
+
+class IntentExtractor(Component, ABC):
+    """f_int: prompt → update marker s ∈ {-1,0,+1}^q. Unknown prompts give the zero marker."""
+
+    @abstractmethod
+    def extract(self, prompt: str) -> Intent:
+        """Classify one prompt."""
+
+
+@dataclass(frozen=True)
+class UpdaterState:
+    """Everything the updater needs to go on: θ(τ), η(τ) and the last non-zero marker per θ_i."""
+
+    theta: dict[str, float]
+    eta: dict[str, float]
+    last_sign: dict[str, int]
+
+
+class ParameterUpdater(Component, ABC):
+    """f_up: θ(τ+1) = θ(τ) + s(τ) ⊙ η(τ), η decayed by γ on flips, θ clamped to its bounds."""
+
+    @abstractmethod
+    def initial(self, specs: Sequence[ParameterSpec]) -> UpdaterState:
+        """The state before any prompt: θ(0) = θ0, η(0) = η0."""
+
+    @abstractmethod
+    def update(self, state: UpdaterState, marker: Marker) -> UpdaterState:
+        """One step of the update law; must return a state with θ inside its bounds."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a user sees at a control step (the evaluation output z and context)."""
+
+    trial: int
+    step: int
+    time: float
+    x: np.ndarray
+    position: np.ndarray
+    distances: dict[str, float]
+    """Distance from the position to each obstacle's centre, by obstacle name."""
+
+
+class User(Component, ABC):
+    """U: an event-triggered source of prompts on a slow time scale."""
+
+    def before_trial(self, trial: int) -> list[str]:
+        """Prompts given between trials, before trial ``trial`` (1-based) starts."""
+        return []
+
+    def observe(self, observation: Observation) -> list[str]:
+        """Prompts given during a trial, having seen ``observation``; called every step."""
+        return []
+
+    def wants_more(self, trial: int) -> bool:
+        """Whether trial ``trial`` should run, asked after ``before_trial`` (a person may stop)."""
+        return True
+
+    def tell(self, reply: str) -> None:
+        """The interpreter's answer to the user's last prompt."""
+
+
+# --- build context -------------------------------------------------------------------------------
+
+
+@dataclass
+class Context:
+    """What a component may use when it is built."""
+
+    environment: Environment = field(default_factory=Environment)
+    seed: int = 0
+    base_dirs: tuple[Path, ...] = ()
+    """Folders relative paths in the config are looked up in (the config file's first)."""
+    plant: Plant | None = None
+    parameters: tuple[ParameterSpec, ...] = ()
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    def resolve(self, path: str | Path) -> Path:
+        """A path from the config, relative to the config file that named it."""
+        p = Path(path).expanduser()
+        if p.is_absolute():
+            return p
+        for base in self.base_dirs:
+            if (base / p).exists():
+                return base / p
+        return (self.base_dirs[0] / p) if self.base_dirs else p
+
+    def rng(self, salt: str) -> np.random.Generator:
+        """A generator seeded from the run's seed and a component-specific salt."""
+        digest = sum((i + 1) * ord(c) for i, c in enumerate(salt))
+        return np.random.default_rng([self.seed, digest])
