@@ -1,0 +1,547 @@
+"""Linear MPC with discrete control barrier functions (paper §V-A), solved by Clarabel.
+
+The plant must offer ``linear_model()`` -> (A, B) with the position in the first two states.
+Each step solves the QP
+
+    min  Σ_{i=1..H} w_x |e_i|² + w_u Σ_{i=0..H-1} |u_i|² + w_T |e_H|²,   e = x - [goal, 0, ...]
+    s.t. x_{i+1} = A x_i + B u_i,  |u_i|_∞ ≤ input_bound,
+         h_o(x_{i+1}) ≥ (1 - θ_o) h_o(x_i)  for every obstacle o and i = 0..H-1,
+
+with h_o(p) = |p - c_o|² - R_o². Smaller θ_o is more cautious (SPEC erratum 4): h may only
+shrink by the factor (1 - θ_o) per step.
+
+Linearisation. h_o is convex, so its tangent at a reference point p̄ is a lower bound:
+h_o(p) ≥ 2 (p̄ - c_o)·p + |c_o|² - |p̄|² - R_o². The constraint for x_{i+1} (i ≥ 0) uses the
+tangent at p̄_{i+1}; h_o(x_0) is exact. Because the tangent under-estimates h, every predicted
+position keeps h_o ≥ (1 - θ_o)^i h_o(x_0) > 0, and the applied step satisfies the exact discrete
+CBF condition h_o(x(k+1)) ≥ (1 - θ_o) h_o(x(k)): the closed loop is forward invariant whenever
+the optimiser succeeds.
+
+Reference trajectory. p̄ is the last successful plan shifted by the number of steps since it
+was computed, its last point repeated. After ``reset`` (or once the old plan is used up) there
+is no plan and p̄ is the current position repeated: its tangent is well defined whenever the
+robot is outside every obstacle, whereas a straight line to the goal may cross an obstacle's
+centre, where the tangent vanishes and the constraint becomes infeasible.
+
+Compile once. The cvxpy problem is built a single time with θ, the linearisation and x0 as
+``cp.Parameter``; it is DPP thanks to an auxiliary variable h[o, i] (a parameter times a
+variable), so re-solving after ``set_theta`` never recompiles. By default each step then maps
+the parameter values to Clarabel's data with the affine map cvxpy compiled, updates a
+persistent ``clarabel.DefaultSolver`` in place and solves it; that map is checked against
+cvxpy's own problem data when it is built, and ``backend="cvxpy"`` (or any mismatch) uses
+``problem.solve`` instead.
+
+Fallback. ``act`` never raises on a solver failure (a status other than optimal /
+optimal_inaccurate, an exception from the solver, or a non-finite solution). Then:
+
+1. ``"shifted_plan"``: while the last successful plan still has inputs left, apply its next
+   input. Its predicted positions were all strictly safe, so this keeps the robot out of the
+   obstacles as long as the model is exact.
+2. ``"safe_stop"``: otherwise brake: the input that brings the velocity states closest to zero
+   in one step (u = -v/Δt for the double integrator), clipped to ±input_bound. Braking from
+   high speed may take several steps; it is a last resort, not a safety guarantee.
+
+``Action.status`` carries the solver's status in cvxpy's words ("optimal", "infeasible",
+"solver_error", ...).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Literal, Sequence
+
+import numpy as np
+from pydantic import Field, field_validator, model_validator
+
+from chatmpc_core import Action, Controller, ParameterSpec, Params, hookimpl
+
+_PAPER_THETA0 = 0.4
+_SUCCESS = ("optimal", "optimal_inaccurate")
+# Clarabel's status names in cvxpy's vocabulary, so both backends report the same words.
+_CLARABEL_STATUS = {
+    "Solved": "optimal",
+    "AlmostSolved": "optimal_inaccurate",
+    "PrimalInfeasible": "infeasible",
+    "AlmostPrimalInfeasible": "infeasible_inaccurate",
+    "DualInfeasible": "unbounded",
+    "AlmostDualInfeasible": "unbounded_inaccurate",
+    "MaxIterations": "user_limit",
+    "MaxTime": "user_limit",
+}
+# Settings that differ from Clarabel's defaults: a controller must not print every step, and a
+# QP of a few hundred variables solves faster on one thread than it spends starting more.
+_DEFAULT_SOLVER_OPTIONS = {"verbose": False, "max_threads": 1}
+
+
+class CbfMpcParams(Params):
+    horizon: int = Field(20, ge=1, description="Prediction horizon H in steps.")
+    stage_state_weight: float = Field(
+        1.0, ge=0, description="Weight of |x - x_goal|² on every predicted state x(k+1..k+H)."
+    )
+    stage_input_weight: float = Field(
+        1.0, ge=0, description="Weight of |u|² on every predicted input u(k..k+H-1)."
+    )
+    terminal_weight: float = Field(
+        1000.0, ge=0, description="Extra weight of |x - x_goal|² on the last state x(k+H)."
+    )
+    input_bound: float = Field(1.0, gt=0, description="Bound on every input component, |u_i| ≤ bound.")
+    theta0: float | dict[str, float] = Field(
+        _PAPER_THETA0,
+        description=(
+            "Initial CBF decay rate θ for every obstacle, or a mapping obstacle name → θ "
+            f"(obstacles it does not name start at {_PAPER_THETA0}, clamped to the bounds)."
+        ),
+    )
+    theta_bounds: tuple[float, float] = Field(
+        (0.01, 1.0),
+        description="Designer bounds (lower, upper) on every θ; 0 < lower ≤ upper ≤ 1.",
+    )
+    solver_options: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Clarabel settings (e.g. max_iter, tol_gap_abs), passed to the solver as is.",
+    )
+    backend: Literal["clarabel", "cvxpy"] = Field(
+        "clarabel",
+        description=(
+            "'clarabel': feed cvxpy's compiled problem data to a persistent Clarabel solver "
+            "(fast); 'cvxpy': call problem.solve every step (reference)."
+        ),
+    )
+
+    @field_validator("theta_bounds")
+    @classmethod
+    def _bounds_in_unit_interval(cls, value: tuple[float, float]) -> tuple[float, float]:
+        lower, upper = value
+        if not 0 < lower <= upper <= 1:
+            raise ValueError(
+                f"theta_bounds must satisfy 0 < lower ≤ upper ≤ 1 (θ = 0 forbids any approach "
+                f"and θ > 1 lets h change sign in one step); got ({lower}, {upper})"
+            )
+        return value
+
+    @model_validator(mode="after")
+    def _theta0_within_bounds(self) -> "CbfMpcParams":
+        lower, upper = self.theta_bounds
+        values = self.theta0.items() if isinstance(self.theta0, dict) else [("theta0", self.theta0)]
+        for name, value in values:
+            if not lower <= value <= upper:
+                raise ValueError(
+                    f"theta0 for {name!r} is {value}, outside theta_bounds [{lower}, {upper}]"
+                )
+        return self
+
+
+def _to_status(raw: Any) -> str:
+    text = str(raw)
+    if text in _CLARABEL_STATUS:
+        return _CLARABEL_STATUS[text]
+    return "solver_error"
+
+
+class _Problem:
+    """The parametrised QP, built once; ``solve`` reads the current parameter values."""
+
+    def __init__(self, A, B, goal_state, obstacles, params: CbfMpcParams, theta: np.ndarray):
+        import cvxpy as cp
+        import scipy.sparse as sp
+
+        nx, nu = B.shape
+        H = params.horizon
+        n = len(obstacles)
+        self.nx, self.nu, self.H, self.n = nx, nu, H, n
+        self.goal_state = goal_state
+        self.centers = np.array([o.center for o in obstacles], dtype=float).reshape(n, 2)
+        self.radii = np.array([o.radius for o in obstacles], dtype=float)
+        # Goal-relative coordinates keep the objective a pure quadratic form of a variable, which
+        # cvxpy passes to the solver without auxiliary copies.
+        self.rel_centers = self.centers - goal_state[:2]
+
+        self.z = cp.Variable(nx * H, name="e")
+        self.U = cp.Variable((nu, H), name="u")
+        E = cp.reshape(self.z, (nx, H), order="F")
+        self.e0 = cp.Parameter(nx, name="e0")
+        drift = ((A - np.eye(nx)) @ goal_state).reshape(nx, 1)
+        E_prev = cp.hstack([cp.reshape(self.e0, (nx, 1), order="F"), E[:, :-1]])
+        bound = params.input_bound
+        constraints = [E == A @ E_prev + B @ self.U + drift, self.U <= bound, self.U >= -bound]
+
+        self.theta = cp.Parameter(n, name="theta")
+        self.gx = cp.Parameter((n, H), name="gx")
+        self.gy = cp.Parameter((n, H), name="gy")
+        self.bconst = cp.Parameter((n, H), name="bconst")
+        self.h0 = cp.Parameter(n, name="h0")
+        if n:
+            h = cp.Variable((n, H + 1), name="h")
+            spread = np.ones((n, 1))
+            keep = cp.reshape(1 - self.theta, (n, 1), order="F") @ np.ones((1, H))
+            constraints += [
+                h[:, 0] == self.h0,
+                h[:, 1:]
+                == cp.multiply(self.gx, spread @ E[0:1, :])
+                + cp.multiply(self.gy, spread @ E[1:2, :])
+                + self.bconst,
+                h[:, 1:] >= cp.multiply(keep, h[:, :-1]),
+            ]
+
+        weights = np.full((nx, H), params.stage_state_weight)
+        weights[:, -1] += params.terminal_weight
+        objective = cp.quad_form(self.z, sp.diags(weights.ravel(order="F")), assume_PSD=True)
+        objective = objective + params.stage_input_weight * cp.sum_squares(self.U)
+        self.problem = cp.Problem(cp.Minimize(objective), constraints)
+
+        self.solver_options = {**_DEFAULT_SOLVER_OPTIONS, **params.solver_options}
+        self.set_theta(theta)
+        # cvxpy needs values to compile; the first act overwrites them.
+        self.load(goal_state + 1.0, None)
+        self.direct = None
+        if params.backend == "clarabel":
+            self.direct = _DirectClarabel.build(self)
+
+    def set_theta(self, theta: np.ndarray) -> None:
+        self.theta.value = np.asarray(theta, dtype=float)
+
+    def load(self, x: np.ndarray, reference: np.ndarray | None) -> None:
+        """Write x(k) and the tangents about ``reference`` (H, 2) into the parameters."""
+        e0 = x - self.goal_state
+        self.e0.value = e0
+        p0 = e0[:2]
+        ref = np.tile(p0, (self.H, 1)) if reference is None else reference - self.goal_state[:2]
+        c = self.rel_centers
+        r2 = self.radii**2
+        self.gx.value = 2.0 * (ref[None, :, 0] - c[:, 0:1])
+        self.gy.value = 2.0 * (ref[None, :, 1] - c[:, 1:2])
+        self.bconst.value = (c**2).sum(axis=1)[:, None] - (ref**2).sum(axis=1)[None, :] - r2[:, None]
+        self.h0.value = ((p0 - c) ** 2).sum(axis=1) - r2
+
+    def solve(self) -> tuple[str, np.ndarray | None, np.ndarray | None]:
+        """(status, U (nu, H), predicted states (nx, H)); the arrays are None on failure."""
+        if self.direct is not None:
+            return self.direct.solve()
+        import cvxpy as cp
+
+        self.problem.solve(solver=cp.CLARABEL, **self.solver_options)
+        status = self.problem.status
+        if status not in _SUCCESS or self.U.value is None:
+            return status, None, None
+        E = np.reshape(self.z.value, (self.nx, self.H), order="F") + self.goal_state[:, None]
+        return status, np.array(self.U.value), E
+
+
+class _DirectClarabel:
+    """Clarabel fed with the data cvxpy's compiled, parametrised program gives.
+
+    cvxpy compiles the DPP problem into an affine map from the stacked parameter vector to the
+    entries of the conic program (P, q, A, b). Applying it through cvxpy rebuilds scipy matrices
+    every call and costs about as much as the solve itself; here the map is restricted once to
+    Clarabel's fixed sparsity pattern, so a step is three sparse products, an in-place update of
+    one solver (no new symbolic factorisation) and the solve.
+    """
+
+    @classmethod
+    def build(cls, qp: _Problem) -> "_DirectClarabel | None":
+        try:
+            direct = cls(qp)
+        except (AttributeError, KeyError, TypeError, ValueError, IndexError):
+            return None
+        return direct if direct.matches_cvxpy() else None
+
+    def __init__(self, qp: _Problem) -> None:
+        import clarabel
+        import cvxpy as cp
+        import scipy.sparse as sp
+
+        self.qp = qp
+        data, _, _ = qp.problem.get_problem_data(cp.CLARABEL, solver_opts=qp.solver_options)
+        self.reference_data = data
+        program = data[cp.settings.PARAM_PROB]
+        dims = data["dims"]
+        if dims.soc or dims.psd or dims.exp or dims.p3d or dims.pnd:
+            raise ValueError("only zero and nonnegative cones are expected")
+        nvar = program.x.size
+
+        self.slots = []
+        constant_cols = []
+        by_id = {p.id: p for p in qp.problem.parameters()}
+        for pid, col in program.param_id_to_col.items():
+            if pid in by_id:
+                self.slots.append((col, col + program.param_id_to_size[pid], by_id[pid]))
+            else:
+                constant_cols.append(col)
+        self.pvec = np.zeros(program.total_param_size + 1)
+        self.pvec[constant_cols] = 1.0
+
+        program.reduced_A.cache(keep_zeros=False)
+        self.A_map, self.A_pattern, self.b_map = self._split_matrix_and_offset(
+            program.reduced_A.reduced_mat, program.reduced_A.problem_data_index, nvar, sign=-1.0
+        )
+        program.reduced_P.cache(keep_zeros=False)
+        self.P_map, self.P_pattern, _ = self._split_matrix_and_offset(
+            program.reduced_P.reduced_mat, program.reduced_P.problem_data_index, nvar,
+            upper_only=True,
+        )
+        q_tensor = sp.csr_array(program.q)
+        self.q_map = q_tensor[:nvar]
+
+        self.u_cols = self._columns(program, qp.U)
+        self.z_cols = self._columns(program, qp.z)
+
+        self.cones = []
+        if dims.zero:
+            self.cones.append(clarabel.ZeroConeT(dims.zero))
+        if dims.nonneg:
+            self.cones.append(clarabel.NonnegativeConeT(dims.nonneg))
+        self.settings = clarabel.DefaultSettings()
+        for key, value in qp.solver_options.items():
+            setattr(self.settings, key, value)
+        self.solver = None
+
+    @staticmethod
+    def _columns(program, variable) -> slice:
+        start = program.var_id_to_col[variable.id]
+        return slice(start, start + variable.size)
+
+    @staticmethod
+    def _split_matrix_and_offset(tensor, index, nvar, sign=1.0, upper_only=False):
+        """Sparse maps parameter vector → CSC values of the matrix part, and → dense offset.
+
+        cvxpy stores the matrix [M | offset] column by column; entries that land on the same
+        position are summed, and for P only the upper triangle is kept (Clarabel's convention).
+        """
+        import scipy.sparse as sp
+
+        indices, indptr, shape = index
+        nrows = shape[0]
+        rows = np.asarray(indices)
+        cols = np.repeat(np.arange(shape[1]), np.diff(indptr))
+        tensor = sp.csr_array(tensor)
+        in_matrix = cols < nvar
+        if upper_only:
+            in_matrix &= rows <= cols
+        keys = cols[in_matrix] * nrows + rows[in_matrix]
+        positions, slot = np.unique(keys, return_inverse=True)
+        gather = sp.csr_array(
+            (np.full(slot.size, sign), (slot, np.arange(slot.size))),
+            shape=(positions.size, slot.size),
+        )
+        matrix_map = sp.csr_array(gather @ tensor[np.flatnonzero(in_matrix)])
+        pattern_cols = positions // nrows
+        pattern_rows = positions % nrows
+        colptr = np.concatenate([[0], np.cumsum(np.bincount(pattern_cols, minlength=nvar))])
+        pattern = (pattern_rows.astype(np.int64), colptr.astype(np.int64), (nrows, nvar))
+
+        in_offset = np.flatnonzero(cols == nvar)
+        offset_map = None
+        if not upper_only:
+            scatter = sp.csr_array(
+                (np.ones(in_offset.size), (rows[in_offset], np.arange(in_offset.size))),
+                shape=(nrows, in_offset.size),
+            )
+            offset_map = sp.csr_array(scatter @ tensor[in_offset])
+        return matrix_map, pattern, offset_map
+
+    def _data(self):
+        for start, stop, parameter in self.slots:
+            self.pvec[start:stop] = np.ravel(parameter.value, order="F")
+        p = self.pvec
+        return self.P_map @ p, self.q_map @ p, self.A_map @ p, self.b_map @ p
+
+    def _matrices(self, P_values, A_values):
+        import scipy.sparse as sp
+
+        rows, colptr, shape = self.P_pattern
+        P = sp.csc_matrix((P_values, rows, colptr), shape=(shape[1], shape[1]))
+        rows, colptr, shape = self.A_pattern
+        A = sp.csc_matrix((A_values, rows, colptr), shape=shape)
+        return P, A
+
+    def matches_cvxpy(self) -> bool:
+        import scipy.sparse as sp
+
+        ref = self.reference_data
+        P_values, q, A_values, b = self._data()
+        P, A = self._matrices(P_values, A_values)
+        scale = 1e-9 * (1.0 + np.abs(A_values).max(initial=0.0))
+        return (
+            abs(P - sp.triu(ref["P"])).max() <= scale
+            and abs(A - ref["A"]).max() <= scale
+            and np.allclose(q, ref["c"], rtol=0, atol=1e-9)
+            and np.allclose(b, ref["b"], rtol=0, atol=1e-9)
+        )
+
+    def solve(self):
+        import clarabel
+
+        P_values, q, A_values, b = self._data()
+        if self.solver is None or not self.solver.is_data_update_allowed():
+            P, A = self._matrices(P_values, A_values)
+            self.solver = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings)
+        else:
+            self.solver.update(P=P_values, q=q, A=A_values, b=b)
+        solution = self.solver.solve()
+        status = _to_status(solution.status)
+        if status not in _SUCCESS:
+            return status, None, None
+        x = np.asarray(solution.x)
+        qp = self.qp
+        U = x[self.u_cols].reshape((qp.nu, qp.H), order="F")
+        E = x[self.z_cols].reshape((qp.nx, qp.H), order="F") + qp.goal_state[:, None]
+        return status, U, E
+
+
+class CbfMpc(Controller):
+    """CBF-MPC whose θ (one decay rate per recognised obstacle) the user retunes by chat."""
+
+    Params = CbfMpcParams
+
+    def __init__(self, params: CbfMpcParams, context) -> None:
+        super().__init__(params, context)
+        plant = context.plant
+        linear_model = getattr(plant, "linear_model", None)
+        if plant is None or not callable(linear_model):
+            raise ValueError(
+                "the cbf_mpc controller needs a plant with a linear model (a linear_model() "
+                f"method returning (A, B)); got {type(plant).__name__}"
+            )
+        A, B = (np.asarray(m, dtype=float) for m in linear_model())
+        if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] < 2 or B.ndim != 2 or B.shape[0] != A.shape[0]:
+            raise ValueError(
+                f"cbf_mpc: linear_model() must give A (n, n) with n ≥ 2 and B (n, m); got "
+                f"A {A.shape}, B {B.shape}"
+            )
+        self.A, self.B = A, B
+        self.dt = float(plant.dt)
+        nx = A.shape[0]
+        self.goal_state = np.zeros(nx)
+        self.goal_state[:2] = context.environment.goal
+
+        self._obstacles = tuple(context.environment.recognized)
+        names = [o.name for o in self._obstacles]
+        if len(set(names)) != len(names):
+            raise ValueError(f"cbf_mpc: obstacle names must be unique, got {names}")
+        lower, upper = params.theta_bounds
+        theta0 = params.theta0
+        if isinstance(theta0, dict):
+            unknown = sorted(set(theta0) - set(names))
+            if unknown:
+                raise ValueError(
+                    f"cbf_mpc: theta0 names obstacles that are not recognised: {unknown} "
+                    f"(known: {names})"
+                )
+            initial = {n: theta0.get(n, min(max(_PAPER_THETA0, lower), upper)) for n in names}
+        else:
+            initial = {n: float(theta0) for n in names}
+        self._specs = tuple(
+            ParameterSpec(
+                name=n,
+                initial=float(initial[n]),
+                lower=lower,
+                upper=upper,
+                description=f"CBF decay rate for {n}; smaller keeps more distance",
+            )
+            for n in names
+        )
+        self._theta = np.array([s.initial for s in self._specs], dtype=float)
+
+        # Velocity states are those after the position; braking drives them to zero.
+        self._brake = np.linalg.pinv(B[2:]) if nx > 2 else np.zeros((B.shape[1], 0))
+        self._qp: _Problem | None = None
+        self.compile_count = 0
+        self._plan_u: np.ndarray | None = None
+        self._plan_p: np.ndarray | None = None
+        self._since_plan = 0
+
+    # --- Controller -------------------------------------------------------------------------
+
+    def parameters(self) -> Sequence[ParameterSpec]:
+        return self._specs
+
+    @property
+    def theta(self) -> dict[str, float]:
+        return {s.name: float(v) for s, v in zip(self._specs, self._theta)}
+
+    @property
+    def problem(self):
+        """The cvxpy problem (built on first use, then reused for the whole run)."""
+        return self._ensure_built().problem
+
+    @property
+    def backend(self) -> str:
+        """Which path solves the QP: 'clarabel' (direct) or 'cvxpy' (problem.solve)."""
+        return "clarabel" if self._ensure_built().direct is not None else "cvxpy"
+
+    def set_theta(self, theta, x) -> None:
+        index = {s.name: i for i, s in enumerate(self._specs)}
+        unknown = sorted(set(theta) - set(index))
+        if unknown:
+            raise KeyError(f"cbf_mpc has no parameter {unknown}; it has {list(index)}")
+        for name, value in theta.items():
+            self._theta[index[name]] = self._specs[index[name]].clamp(float(value))
+        if self._qp is not None:
+            self._qp.set_theta(self._theta)
+
+    def reset(self, x0) -> None:
+        self._ensure_built()
+        self._forget_plan()
+
+    def act(self, x) -> Action:
+        start = time.perf_counter()
+        qp = self._ensure_built()
+        x = np.asarray(x, dtype=float)
+        shift = self._since_plan + 1
+        qp.load(x, self._reference(shift))
+        try:
+            status, U, E = qp.solve()
+        except Exception as exc:  # noqa: BLE001 - the control loop must go on whatever the solver does
+            status, U, E = f"solver_error ({type(exc).__name__})", None, None
+        if U is not None and not (np.all(np.isfinite(U)) and np.all(np.isfinite(E))):
+            status, U, E = "solver_error (non-finite solution)", None, None
+
+        if U is not None:
+            plan_p = np.vstack([x[:2], E[:2].T])
+            self._plan_u, self._plan_p, self._since_plan = U.T.copy(), plan_p, 0
+            u = np.clip(U[:, 0], -self.params.input_bound, self.params.input_bound)
+            return Action(u, self._ms(start), None, status, plan_p.copy())
+
+        if self._plan_u is not None and shift < len(self._plan_u):
+            self._since_plan = shift
+            u = self._plan_u[shift].copy()
+            plan = self._plan_p[np.minimum(np.arange(shift, shift + qp.H + 1), qp.H)]
+            return Action(u, self._ms(start), "shifted_plan", status, plan)
+
+        self._forget_plan()
+        bound = self.params.input_bound
+        u = np.clip(-self._brake @ (self.A[2:] @ x), -bound, bound)
+        return Action(u, self._ms(start), "safe_stop", status, None)
+
+    # --- internals ----------------------------------------------------------------------------
+
+    def _ensure_built(self) -> _Problem:
+        if self._qp is None:
+            self._qp = _Problem(
+                self.A, self.B, self.goal_state, self._obstacles, self.params, self._theta
+            )
+            self.compile_count += 1
+        return self._qp
+
+    def _forget_plan(self) -> None:
+        self._plan_u = self._plan_p = None
+        self._since_plan = 0
+
+    def _reference(self, shift: int) -> np.ndarray | None:
+        """p̄ for predicted steps 1..H: the plan computed ``shift`` steps ago, moved on."""
+        if self._plan_p is None:
+            return None
+        H = len(self._plan_p) - 1
+        return self._plan_p[np.minimum(np.arange(1, H + 1) + shift, H)]
+
+    @staticmethod
+    def _ms(start: float) -> float:
+        return (time.perf_counter() - start) * 1e3
+
+
+@hookimpl
+def register_controllers(register):
+    register("cbf_mpc", CbfMpc)
+
+
+__all__ = ["CbfMpc", "CbfMpcParams", "register_controllers"]
