@@ -259,6 +259,9 @@ def apply_overrides(raw: RawConfig, overrides: list[str]) -> RawConfig:
                     )
             target = nxt
         last = parts[-1]
+        if last == "type" and isinstance(target, dict) and target.get("type", value) != value:
+            # As in ``merge``: another type's parameters would not fit the new one.
+            target.clear()
         if isinstance(target, dict):
             target[last] = value
         elif isinstance(target, list) and isinstance(last, int) and -len(target) <= last < len(target):

@@ -14,7 +14,8 @@ plant:
   x0: [-5.0, -5.0, 0.0, 0.0]
 controller:
   type: cbf_mpc
-  horizon: 20            # 4 s ahead at Δt = 0.2 (the authors' earlier code used 8)
+  horizon: 8             # 1.6 s ahead, as in the authors' earlier code; at 15-20 the robot is
+                         # slow enough near the toy that θ_toy = 0.4 never binds (trial 3 = trial 2)
   stage_state_weight: 1.0
   stage_input_weight: 1.0
   terminal_weight: 1000.0

@@ -131,6 +131,18 @@ class CbfMpcParams(Params):
         return self
 
 
+def _clarabel_settings(options: dict[str, Any]):
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    for key, value in options.items():
+        try:
+            setattr(settings, key, value)
+        except (AttributeError, TypeError) as exc:
+            raise ValueError(f"cbf_mpc: invalid Clarabel setting {key}={value!r}: {exc}") from exc
+    return settings
+
+
 def _to_status(raw: Any) -> str:
     text = str(raw)
     if text in _CLARABEL_STATUS:
@@ -190,28 +202,45 @@ class _Problem:
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
 
         self.solver_options = {**_DEFAULT_SOLVER_OPTIONS, **params.solver_options}
+        self.values: dict[int, np.ndarray] = {}
         self.set_theta(theta)
         # cvxpy needs values to compile; the first act overwrites them.
         self.load(goal_state + 1.0, None)
+        self.sync()
         self.direct = None
         if params.backend == "clarabel":
             self.direct = _DirectClarabel.build(self)
 
     def set_theta(self, theta: np.ndarray) -> None:
-        self.theta.value = np.asarray(theta, dtype=float)
+        value = np.array(theta, dtype=float)
+        self.theta.value = value
+        self.values[self.theta.id] = value
 
     def load(self, x: np.ndarray, reference: np.ndarray | None) -> None:
-        """Write x(k) and the tangents about ``reference`` (H, 2) into the parameters."""
+        """Compute x(k) and the tangents about ``reference`` (H, 2) for the next solve.
+
+        The values are kept in ``self.values`` and written into the cvxpy parameters only by
+        ``sync``: the direct path reads them as they are, and cvxpy's validation of every
+        assignment would cost a third of a step.
+        """
         e0 = x - self.goal_state
-        self.e0.value = e0
         p0 = e0[:2]
         ref = np.tile(p0, (self.H, 1)) if reference is None else reference - self.goal_state[:2]
         c = self.rel_centers
         r2 = self.radii**2
-        self.gx.value = 2.0 * (ref[None, :, 0] - c[:, 0:1])
-        self.gy.value = 2.0 * (ref[None, :, 1] - c[:, 1:2])
-        self.bconst.value = (c**2).sum(axis=1)[:, None] - (ref**2).sum(axis=1)[None, :] - r2[:, None]
-        self.h0.value = ((p0 - c) ** 2).sum(axis=1) - r2
+        values = self.values
+        values[self.e0.id] = e0
+        values[self.gx.id] = 2.0 * (ref[None, :, 0] - c[:, 0:1])
+        values[self.gy.id] = 2.0 * (ref[None, :, 1] - c[:, 1:2])
+        values[self.bconst.id] = (
+            (c**2).sum(axis=1)[:, None] - (ref**2).sum(axis=1)[None, :] - r2[:, None]
+        )
+        values[self.h0.id] = ((p0 - c) ** 2).sum(axis=1) - r2
+
+    def sync(self) -> None:
+        """Write the values of the last ``load`` into the cvxpy parameters."""
+        for parameter in (self.e0, self.gx, self.gy, self.bconst, self.h0):
+            parameter.value = self.values[parameter.id]
 
     def solve(self) -> tuple[str, np.ndarray | None, np.ndarray | None]:
         """(status, U (nu, H), predicted states (nx, H)); the arrays are None on failure."""
@@ -219,6 +248,7 @@ class _Problem:
             return self.direct.solve()
         import cvxpy as cp
 
+        self.sync()
         self.problem.solve(solver=cp.CLARABEL, **self.solver_options)
         status = self.problem.status
         if status not in _SUCCESS or self.U.value is None:
@@ -261,10 +291,9 @@ class _DirectClarabel:
 
         self.slots = []
         constant_cols = []
-        by_id = {p.id: p for p in qp.problem.parameters()}
         for pid, col in program.param_id_to_col.items():
-            if pid in by_id:
-                self.slots.append((col, col + program.param_id_to_size[pid], by_id[pid]))
+            if pid in qp.values:
+                self.slots.append((col, col + program.param_id_to_size[pid], pid))
             else:
                 constant_cols.append(col)
         self.pvec = np.zeros(program.total_param_size + 1)
@@ -290,9 +319,7 @@ class _DirectClarabel:
             self.cones.append(clarabel.ZeroConeT(dims.zero))
         if dims.nonneg:
             self.cones.append(clarabel.NonnegativeConeT(dims.nonneg))
-        self.settings = clarabel.DefaultSettings()
-        for key, value in qp.solver_options.items():
-            setattr(self.settings, key, value)
+        self.settings = _clarabel_settings(qp.solver_options)
         self.solver = None
 
     @staticmethod
@@ -340,8 +367,9 @@ class _DirectClarabel:
         return matrix_map, pattern, offset_map
 
     def _data(self):
-        for start, stop, parameter in self.slots:
-            self.pvec[start:stop] = np.ravel(parameter.value, order="F")
+        values = self.qp.values
+        for start, stop, pid in self.slots:
+            self.pvec[start:stop] = np.ravel(values[pid], order="F")
         p = self.pvec
         return self.P_map @ p, self.q_map @ p, self.A_map @ p, self.b_map @ p
 
@@ -409,7 +437,8 @@ class CbfMpc(Controller):
                 f"A {A.shape}, B {B.shape}"
             )
         self.A, self.B = A, B
-        self.dt = float(plant.dt)
+        # A misspelt setting must stop the run here, not turn every step into a fallback.
+        _clarabel_settings({**_DEFAULT_SOLVER_OPTIONS, **params.solver_options})
         nx = A.shape[0]
         self.goal_state = np.zeros(nx)
         self.goal_state[:2] = context.environment.goal
