@@ -475,6 +475,8 @@ class CbfMpc(Controller):
         self._brake = np.linalg.pinv(B[2:]) if nx > 2 else np.zeros((B.shape[1], 0))
         self._qp: _Problem | None = None
         self.compile_count = 0
+        self.relinearisations = 0
+        """Solves retried with tangents at the current position after the shifted plan's failed."""
         self._plan_u: np.ndarray | None = None
         self._plan_p: np.ndarray | None = None
         self._since_plan = 0
@@ -517,13 +519,13 @@ class CbfMpc(Controller):
         qp = self._ensure_built()
         x = np.asarray(x, dtype=float)
         shift = self._since_plan + 1
-        qp.load(x, self._reference(shift))
-        try:
-            status, U, E = qp.solve()
-        except Exception as exc:  # noqa: BLE001 - the control loop must go on whatever the solver does
-            status, U, E = f"solver_error ({type(exc).__name__})", None, None
-        if U is not None and not (np.all(np.isfinite(U)) and np.all(np.isfinite(E))):
-            status, U, E = "solver_error (non-finite solution)", None, None
+        reference = self._reference(shift)
+        status, U, E = self._solve(qp, x, reference)
+        if U is None and reference is not None:
+            # Tangents about a plan the robot no longer follows (θ just lowered, say) can exclude
+            # every slower path; tangents at the current position are valid bounds too.
+            status, U, E = self._solve(qp, x, None)
+            self.relinearisations += 1
 
         if U is not None:
             plan_p = np.vstack([x[:2], E[:2].T])
@@ -543,6 +545,17 @@ class CbfMpc(Controller):
         return Action(u, self._ms(start), "safe_stop", status, None)
 
     # --- internals ----------------------------------------------------------------------------
+
+    @staticmethod
+    def _solve(qp: _Problem, x: np.ndarray, reference: np.ndarray | None):
+        qp.load(x, reference)
+        try:
+            status, U, E = qp.solve()
+        except Exception as exc:  # noqa: BLE001 - the control loop must go on whatever the solver does
+            return f"solver_error ({type(exc).__name__})", None, None
+        if U is not None and not (np.all(np.isfinite(U)) and np.all(np.isfinite(E))):
+            return "solver_error (non-finite solution)", None, None
+        return status, U, E
 
     def _ensure_built(self) -> _Problem:
         if self._qp is None:
