@@ -29,3 +29,8 @@ def register_updaters(register):
 @hookspec
 def register_users(register):
     """Register users (``chatmpc_core.User`` subclasses)."""
+
+
+@hookspec
+def register_llm_backends(register):
+    """Register language-model backends (``chatmpc_core.llm.LLMBackend`` subclasses)."""

@@ -21,6 +21,7 @@ KINDS: dict[str, str] = {
     "extractor": "register_extractors",
     "updater": "register_updaters",
     "user": "register_users",
+    "llm_backend": "register_llm_backends",
 }
 
 
