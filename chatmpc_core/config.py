@@ -298,12 +298,13 @@ def validate_top(raw: RawConfig) -> ExperimentConfig:
     try:
         return ExperimentConfig.model_validate(raw.data)
     except ValidationError as exc:
-        problems = problems_from(exc, raw)
-        for p in problems:
-            if p.message == "unknown field" and p.field and "." not in p.field:
-                known = ", ".join(sorted(ExperimentConfig.model_fields))
-                idx = problems.index(p)
-                problems[idx] = Problem(f"unknown field (expected one of: {known})", p.file, p.line, p.field)
+        known = ", ".join(sorted(ExperimentConfig.model_fields))
+        problems = [
+            Problem(f"unknown field (expected one of: {known})", p.file, p.line, p.field)
+            if p.message == "unknown field" and p.field and "." not in p.field
+            else p
+            for p in problems_from(exc, raw)
+        ]
         raise ConfigError(problems) from None
 
 

@@ -26,7 +26,7 @@ def draw_all(out_dir: Path, summary: dict, trials, environment) -> list[Path]:
 
 
 def trajectories(plt, fig_dir: Path, trials, environment) -> Path:
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = plt.subplots(figsize=(6, 6.8))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     drawn_virtual = set()
     for o in environment.obstacles:
@@ -55,7 +55,7 @@ def trajectories(plt, fig_dir: Path, trials, environment) -> Path:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, frameon=False)
     ax.set_title("Trajectories")
     path = fig_dir / "trajectories.png"
     fig.tight_layout()

@@ -8,6 +8,7 @@ was built before it (environment, plant, the controller's parameters θ).
 from __future__ import annotations
 
 import math
+import zlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -260,5 +261,4 @@ class Context:
 
     def rng(self, salt: str) -> np.random.Generator:
         """A generator seeded from the run's seed and a component-specific salt."""
-        digest = sum((i + 1) * ord(c) for i, c in enumerate(salt))
-        return np.random.default_rng([self.seed, digest])
+        return np.random.default_rng([self.seed, zlib.crc32(salt.encode("utf-8"))])

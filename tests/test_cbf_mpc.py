@@ -21,6 +21,8 @@ ENVS = {
 RADIUS = 0.5
 THETAS = (0.2, 0.4, 0.8)
 STEPS = 200
+SETTLE = 20
+"""Steps a closed loop goes on after first reaching the goal, to see that it stays there."""
 
 
 def make(env="A", **params):
@@ -49,12 +51,17 @@ def closed_loop(env, theta_vase, theta_toy):
     x = plant.reset()
     ctrl.reset(x)
     states, inputs, actions = [x], [], []
-    for _ in range(STEPS):
+    reached = None
+    for k in range(STEPS):
         action = ctrl.act(x)
         x = plant.step(action.u)
         states.append(x)
         inputs.append(action.u)
         actions.append(action)
+        if reached is None and np.linalg.norm(x[:2]) < 0.1:
+            reached = k
+        if reached is not None and k >= reached + SETTLE:
+            break
     return np.array(states), np.array(inputs), actions, ctrl
 
 
@@ -140,24 +147,30 @@ def test_retuning_reuses_the_compiled_problem(backend):
     assert ctrl.problem is problem
 
 
-def test_direct_clarabel_path_gives_the_same_inputs_as_problem_solve():
-    plant_a, fast = make("B")
-    plant_b, reference = make("B", backend="cvxpy")
+@pytest.mark.parametrize(
+    "env, when, theta",
+    [("B", 10, {"vase": 0.8, "toy": 0.9}), ("A", 5, {"vase": 0.2})],
+    ids=["raise-theta", "lower-theta-relinearised"],
+)
+def test_direct_clarabel_path_gives_the_same_inputs_as_problem_solve(env, when, theta):
+    plant_a, fast = make(env)
+    plant_b, reference = make(env, backend="cvxpy")
     x = plant_a.reset()
     plant_b.reset()
     fast.reset(x)
     reference.reset(x)
     assert fast.backend == "clarabel"
     for k in range(40):
-        if k == 10:
+        if k == when:
             for ctrl in (fast, reference):
-                ctrl.set_theta({"vase": 0.15, "toy": 0.7}, x)
+                ctrl.set_theta(theta, x)
         a, b = fast.act(x), reference.act(x)
         assert a.fallback is None and b.fallback is None
         np.testing.assert_allclose(a.u, b.u, atol=1e-6, rtol=0)
         np.testing.assert_allclose(a.plan, b.plan, atol=1e-5, rtol=0)
         x = plant_a.step(a.u)
         plant_b.step(a.u)
+    assert fast.relinearisations == reference.relinearisations
 
 
 # --- closed loop ------------------------------------------------------------------------------
@@ -169,9 +182,9 @@ def test_direct_clarabel_path_gives_the_same_inputs_as_problem_solve():
 def test_closed_loop_reaches_goal_safely(env, theta_vase, theta_toy):
     states, inputs, actions, _ = closed_loop(env, theta_vase, theta_toy)
     positions = states[:, :2]
-    reached = np.flatnonzero(np.linalg.norm(positions, axis=1) < 0.1)
-    assert reached.size and reached[0] <= STEPS
-    assert np.linalg.norm(positions[-1]) < 0.1
+    inside = np.linalg.norm(positions, axis=1) < 0.1
+    assert inside.any() and np.argmax(inside) <= STEPS
+    assert inside[np.argmax(inside) :].all(), "left the goal after reaching it"
     assert all(a.fallback is None and a.status == "optimal" for a in actions)
     assert np.max(np.abs(inputs)) <= 1.0 + 1e-9
     for name, theta in (("vase", theta_vase), ("toy", theta_toy)):
@@ -216,14 +229,15 @@ def test_set_theta_takes_effect_at_the_next_act():
     x = plant.reset()
     steady.reset(x)
     retuned.reset(x)
-    for _ in range(8):
+    for _ in range(3):
         a, b = steady.act(x), retuned.act(x)
         np.testing.assert_allclose(a.u, b.u, atol=1e-9)
         x = plant.step(a.u)
-    retuned.set_theta({"vase": 0.05}, x)
-    assert retuned.theta == {"vase": 0.05, "toy": 0.4}
+    retuned.set_theta({"vase": 0.2}, x)
+    assert retuned.theta == {"vase": 0.2, "toy": 0.4}
     a, b = steady.act(x), retuned.act(x)
-    assert np.linalg.norm(a.u - b.u) > 1e-2
+    assert a.fallback is None and b.fallback is None
+    assert np.linalg.norm(a.u - b.u) > 0.1
 
 
 def test_set_theta_clamps_to_bounds_and_rejects_unknown_names():
@@ -232,6 +246,52 @@ def test_set_theta_clamps_to_bounds_and_rejects_unknown_names():
     assert ctrl.theta == {"vase": 1.0, "toy": 0.01}
     with pytest.raises(KeyError):
         ctrl.set_theta({"lamp": 0.3}, np.zeros(4))
+    with pytest.raises(ValueError, match="finite"):
+        ctrl.set_theta({"vase": 0.3, "toy": float("nan")}, np.zeros(4))
+    assert ctrl.theta == {"vase": 1.0, "toy": 0.01}
+
+
+def test_direct_path_that_disagrees_with_cvxpy_is_not_used(monkeypatch):
+    from chatmpc_plugins.controllers import cbf_mpc
+
+    monkeypatch.setattr(cbf_mpc._DirectClarabel, "matches_cvxpy", lambda self: False)
+    plant, ctrl = make()
+    x = plant.reset()
+    ctrl.reset(x)
+    assert ctrl.backend == "cvxpy"
+    assert ctrl.act(x).fallback is None
+
+
+def run_with_retune(env, when, theta):
+    plant, ctrl = make(env)
+    x = plant.reset()
+    ctrl.reset(x)
+    states, actions = [x], []
+    for k in range(STEPS):
+        if k == when:
+            ctrl.set_theta(theta, x)
+        actions.append(ctrl.act(x))
+        x = plant.step(actions[-1].u)
+        states.append(x)
+    return np.array(states)[:, :2], actions, ctrl
+
+
+def test_lowering_theta_mid_run_relinearises_and_moves_away():
+    positions, actions, ctrl = run_with_retune("A", 5, {"vase": 0.2})
+    assert ctrl.relinearisations >= 1
+    assert all(a.fallback is None for a in actions)
+    vase = np.asarray(ENVS["A"]["vase"])
+    assert np.min(np.linalg.norm(positions - vase, axis=1)) > min_distance("A", 0.4) + 0.2
+    assert np.linalg.norm(positions[-1]) < 0.1
+
+
+def test_lowering_theta_too_late_falls_back_to_the_old_plan_and_stays_safe():
+    positions, actions, _ = run_with_retune("A", 8, {"vase": 0.2})
+    fallbacks = [a.fallback for a in actions]
+    assert "shifted_plan" in fallbacks and "safe_stop" not in fallbacks
+    for name in ("vase", "toy"):
+        assert segment_distance(positions, np.asarray(ENVS["A"][name])) >= RADIUS
+    assert np.linalg.norm(positions[-1]) < 0.1
 
 
 # --- fallbacks --------------------------------------------------------------------------------

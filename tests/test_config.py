@@ -129,3 +129,9 @@ def test_cli_reports_bad_input_with_exit_2_and_no_traceback(tmp_path, chatmpc, t
         assert result.returncode == 2, result.stderr
         assert expected in result.stderr
         assert "Traceback" not in result.stderr + result.stdout
+
+
+def test_unknown_top_level_field_lists_the_known_ones(tmp_path, registry):
+    cfg = write(tmp_path / "c.yaml", f"extends: {DATA / 'fake_env.yaml'}\nruntim:\n  trials: 2\n")
+    [msg] = problems(cfg, registry=registry)
+    assert f"{cfg}:2: runtim: unknown field (expected one of:" in msg and "runtime" in msg

@@ -11,17 +11,22 @@ with h_o(p) = |p - c_o|² - R_o². Smaller θ_o is more cautious (SPEC erratum 4
 shrink by the factor (1 - θ_o) per step.
 
 Linearisation. h_o is convex, so its tangent at a reference point p̄ is a lower bound:
-h_o(p) ≥ 2 (p̄ - c_o)·p + |c_o|² - |p̄|² - R_o². The constraint for x_{i+1} (i ≥ 0) uses the
-tangent at p̄_{i+1}; h_o(x_0) is exact. Because the tangent under-estimates h, every predicted
-position keeps h_o ≥ (1 - θ_o)^i h_o(x_0) > 0, and the applied step satisfies the exact discrete
-CBF condition h_o(x(k+1)) ≥ (1 - θ_o) h_o(x(k)): the closed loop is forward invariant whenever
-the optimiser succeeds.
+h_o(p) ≥ 2 (p̄ - c_o)·p + |c_o|² - |p̄|² - R_o². The constraint for x_{i+1} (i ≥ 0) uses
+the tangent at p̄_{i+1}; h_o(x_0) is exact. Because the tangent under-estimates h, every
+predicted position keeps h_o ≥ (1 - θ_o)^i h_o(x_0) ≥ 0, and the applied step satisfies the
+exact discrete CBF condition h_o(x(k+1)) ≥ (1 - θ_o) h_o(x(k)): the closed loop is forward
+invariant whenever the optimiser succeeds.
 
 Reference trajectory. p̄ is the last successful plan shifted by the number of steps since it
 was computed, its last point repeated. After ``reset`` (or once the old plan is used up) there
 is no plan and p̄ is the current position repeated: its tangent is well defined whenever the
 robot is outside every obstacle, whereas a straight line to the goal may cross an obstacle's
-centre, where the tangent vanishes and the constraint becomes infeasible.
+centre, where the tangent vanishes and the constraint becomes infeasible. When the QP
+linearised about the shifted plan fails, it is solved once more linearised about the current
+position before any fallback: after θ is lowered mid-run the new path is slower than the old
+plan, and the old plan's tangents (taken beside or past an obstacle) can exclude every slower
+path although tangents at the current position admit one. Both are lower bounds of h, so the
+retry keeps every guarantee above; ``relinearisations`` counts these retries.
 
 Compile once. The cvxpy problem is built a single time with θ, the linearisation and x0 as
 ``cp.Parameter``; it is DPP thanks to an auxiliary variable h[o, i] (a parameter times a
@@ -32,7 +37,8 @@ cvxpy's own problem data when it is built, and ``backend="cvxpy"`` (or any misma
 ``problem.solve`` instead.
 
 Fallback. ``act`` never raises on a solver failure (a status other than optimal /
-optimal_inaccurate, an exception from the solver, or a non-finite solution). Then:
+optimal_inaccurate, an exception from the solver, or a non-finite solution) of both the solve
+and its retry. Then:
 
 1. ``"shifted_plan"``: while the last successful plan still has inputs left, apply its next
    input. Its predicted positions were all strictly safe, so this keeps the robot out of the
@@ -40,6 +46,10 @@ optimal_inaccurate, an exception from the solver, or a non-finite solution). The
 2. ``"safe_stop"``: otherwise brake: the input that brings the velocity states closest to zero
    in one step (u = -v/Δt for the double integrator), clipped to ±input_bound. Braking from
    high speed may take several steps; it is a last resort, not a safety guarantee.
+
+For the double integrator the position reacts to u(k) only one step later, so h(x(k+1)) is
+fixed by x(k): lowering θ while rushing at an obstacle can make the QP truly infeasible, and
+the robot then follows the plan made under the old θ, which is safe, until it is feasible again.
 
 ``Action.status`` carries the solver's status in cvxpy's words ("optimal", "infeasible",
 "solver_error", ...).
@@ -84,7 +94,9 @@ class CbfMpcParams(Params):
     terminal_weight: float = Field(
         1000.0, ge=0, description="Extra weight of |x - x_goal|² on the last state x(k+H)."
     )
-    input_bound: float = Field(1.0, gt=0, description="Bound on every input component, |u_i| ≤ bound.")
+    input_bound: float = Field(
+        1.0, gt=0, description="Bound on every input component, |u_i| ≤ bound."
+    )
     theta0: float | dict[str, float] = Field(
         _PAPER_THETA0,
         description=(
@@ -310,6 +322,12 @@ class _DirectClarabel:
         )
         q_tensor = sp.csr_array(program.q)
         self.q_map = q_tensor[:nvar]
+        # The objective does not depend on θ or the state here; then the solver keeps it and
+        # each step sends only A and b.
+        parameter_cols = np.setdiff1d(np.arange(self.pvec.size), constant_cols)
+        self.objective_varies = any(
+            m[:, parameter_cols].count_nonzero() for m in (self.P_map, self.q_map)
+        )
 
         self.u_cols = self._columns(program, qp.U)
         self.z_cols = self._columns(program, qp.z)
@@ -366,11 +384,14 @@ class _DirectClarabel:
             offset_map = sp.csr_array(scatter @ tensor[in_offset])
         return matrix_map, pattern, offset_map
 
-    def _data(self):
+    def _data(self, objective: bool = True):
+        """(P values, q, A values, b) for the current parameters; P and q None if not asked."""
         values = self.qp.values
         for start, stop, pid in self.slots:
             self.pvec[start:stop] = np.ravel(values[pid], order="F")
         p = self.pvec
+        if not objective:
+            return None, None, self.A_map @ p, self.b_map @ p
         return self.P_map @ p, self.q_map @ p, self.A_map @ p, self.b_map @ p
 
     def _matrices(self, P_values, A_values):
@@ -399,12 +420,15 @@ class _DirectClarabel:
     def solve(self):
         import clarabel
 
-        P_values, q, A_values, b = self._data()
-        if self.solver is None or not self.solver.is_data_update_allowed():
+        fresh = self.solver is None or not self.solver.is_data_update_allowed()
+        P_values, q, A_values, b = self._data(objective=fresh or self.objective_varies)
+        if fresh:
             P, A = self._matrices(P_values, A_values)
             self.solver = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings)
-        else:
+        elif self.objective_varies:
             self.solver.update(P=P_values, q=q, A=A_values, b=b)
+        else:
+            self.solver.update(A=A_values, b=b)
         solution = self.solver.solve()
         status = _to_status(solution.status)
         if status not in _SUCCESS:
@@ -431,7 +455,8 @@ class CbfMpc(Controller):
                 f"method returning (A, B)); got {type(plant).__name__}"
             )
         A, B = (np.asarray(m, dtype=float) for m in linear_model())
-        if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] < 2 or B.ndim != 2 or B.shape[0] != A.shape[0]:
+        square = A.ndim == 2 and A.shape[0] == A.shape[1] >= 2
+        if not (square and B.ndim == 2 and B.shape[0] == A.shape[0]):
             raise ValueError(
                 f"cbf_mpc: linear_model() must give A (n, n) with n ≥ 2 and B (n, m); got "
                 f"A {A.shape}, B {B.shape}"
@@ -475,8 +500,8 @@ class CbfMpc(Controller):
         self._brake = np.linalg.pinv(B[2:]) if nx > 2 else np.zeros((B.shape[1], 0))
         self._qp: _Problem | None = None
         self.compile_count = 0
+        # Solves retried with tangents at the current position after the shifted plan's failed.
         self.relinearisations = 0
-        """Solves retried with tangents at the current position after the shifted plan's failed."""
         self._plan_u: np.ndarray | None = None
         self._plan_p: np.ndarray | None = None
         self._since_plan = 0
@@ -505,6 +530,9 @@ class CbfMpc(Controller):
         unknown = sorted(set(theta) - set(index))
         if unknown:
             raise KeyError(f"cbf_mpc has no parameter {unknown}; it has {list(index)}")
+        bad = {name: value for name, value in theta.items() if not np.isfinite(value)}
+        if bad:
+            raise ValueError(f"cbf_mpc: θ must be finite, got {bad}")
         for name, value in theta.items():
             self._theta[index[name]] = self._specs[index[name]].clamp(float(value))
         if self._qp is not None:
@@ -551,7 +579,7 @@ class CbfMpc(Controller):
         qp.load(x, reference)
         try:
             status, U, E = qp.solve()
-        except Exception as exc:  # noqa: BLE001 - the control loop must go on whatever the solver does
+        except Exception as exc:  # noqa: BLE001 - the loop must go on whatever the solver does
             return f"solver_error ({type(exc).__name__})", None, None
         if U is not None and not (np.all(np.isfinite(U)) and np.all(np.isfinite(E))):
             return "solver_error (non-finite solution)", None, None
