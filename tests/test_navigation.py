@@ -55,3 +55,27 @@ def test_the_cli_runs_environment_a_and_writes_the_record(tmp_path, chatmpc):
     for name in ("trajectories.png", "theta.png"):
         assert (out / "figures" / name).stat().st_size > 10_000
     assert len(list((out / "trajectories").glob("trial_*.csv"))) == 3
+
+
+GRAZING = [
+    "plant.x0=[2.17,-5.59,0,0]",
+    "environment.obstacles=[{name: vase, center: [0.69, -1.86], radius: 0.5},"
+    " {name: toy, center: [0.36, -3.04], radius: 0.5}]",
+    "output.figures=false",
+]
+
+
+@pytest.mark.parametrize("margin, path_clear", [(0.0, False), (0.05, True)])
+def test_the_barrier_margin_keeps_the_path_between_samples_out(tmp_path, margin, path_clear):
+    """With the paper's barrier the samples stay out but a step can cut the disc's edge."""
+    from chatmpc_core.experiment import load_experiment
+    from chatmpc_core.record import RunRecord
+    from chatmpc_core.runtime import Runner
+
+    exp = load_experiment(CONFIGS / "navigation_env_a.yaml", [*GRAZING, f"controller.margin={margin}"])
+    summary = Runner(exp, RunRecord(tmp_path, exp.raw.data, {})).run()
+    for t in summary["trials"]:
+        assert t["reached_goal"] and min(t["min_distance"].values()) > 0.5
+    clear = all(min(t["min_path_distance"].values()) > 0.5 for t in summary["trials"])
+    assert clear == path_clear
+    assert any(t["collided"] for t in summary["trials"]) == (not path_clear)

@@ -7,11 +7,11 @@ Each step solves the QP
     s.t. x_{i+1} = A x_i + B u_i,  |u_i|_∞ ≤ input_bound,
          h_o(x_{i+1}) ≥ (1 - θ_o) h_o(x_i)  for every obstacle o and i = 0..H-1,
 
-with h_o(p) = |p - c_o|² - R_o². Smaller θ_o is more cautious (SPEC erratum 4): h may only
+with h_o(p) = |p - c_o|² - (R_o + margin)². Smaller θ_o is more cautious (SPEC erratum 4): h may only
 shrink by the factor (1 - θ_o) per step.
 
 Linearisation. h_o is convex, so its tangent at a reference point p̄ is a lower bound:
-h_o(p) ≥ 2 (p̄ - c_o)·p + |c_o|² - |p̄|² - R_o². The constraint for x_{i+1} (i ≥ 0) uses
+h_o(p) ≥ 2 (p̄ - c_o)·p + |c_o|² - |p̄|² - (R_o + margin)². The constraint for x_{i+1} (i ≥ 0) uses
 the tangent at p̄_{i+1}; h_o(x_0) is exact. Because the tangent under-estimates h, every
 predicted position keeps h_o ≥ (1 - θ_o)^i h_o(x_0) ≥ 0, and the applied step satisfies the
 exact discrete CBF condition h_o(x(k+1)) ≥ (1 - θ_o) h_o(x(k)): the closed loop is forward
@@ -97,6 +97,17 @@ class CbfMpcParams(Params):
     input_bound: float = Field(
         1.0, gt=0, description="Bound on every input component, |u_i| ≤ bound."
     )
+    margin: float = Field(
+        0.05,
+        ge=0,
+        description=(
+            "Clearance (m) added to every obstacle radius in the barrier. The CBF holds at the "
+            "samples only; a straight step of length s between two points outside a disc of "
+            "radius sqrt(R² + s²/4) stays outside the disc of radius R, so 0.05 keeps the "
+            "continuous path out for steps up to 0.46 m (2.3 m/s at Δt = 0.2) when R = 0.5. "
+            "0 is the paper's barrier exactly."
+        ),
+    )
     theta0: float | dict[str, float] = Field(
         _PAPER_THETA0,
         description=(
@@ -175,7 +186,7 @@ class _Problem:
         self.nx, self.nu, self.H, self.n = nx, nu, H, n
         self.goal_state = goal_state
         self.centers = np.array([o.center for o in obstacles], dtype=float).reshape(n, 2)
-        self.radii = np.array([o.radius for o in obstacles], dtype=float)
+        self.radii = np.array([o.radius for o in obstacles], dtype=float) + params.margin
         # Goal-relative coordinates keep the objective a pure quadratic form of a variable, which
         # cvxpy passes to the solver without auxiliary copies.
         self.rel_centers = self.centers - goal_state[:2]
