@@ -108,11 +108,11 @@ def _execute(exp, out: Path, quiet: bool, on_trial=None) -> dict:
     def trial_done(stats) -> None:
         progress.reset(task, total=exp.config.runtime.max_steps)
         t = stats.as_dict()
-        dist = ", ".join(f"{k} {v:.2f}" for k, v in t["min_distance"].items())
+        dist = ", ".join(f"{k} {v:.2f} m" for k, v in t["min_clearance"].items())
         console.print(
             f"trial {t['index']}: {'reached the goal' if t['reached_goal'] else 'did not reach the goal'}"
             f"{', COLLIDED with ' + ', '.join(t['collided_with']) if t['collided'] else ''}"
-            f" in {t['steps']} steps; min distance {dist}; solve {t['solve_time_ms']['median']:.2f} ms median"
+            f" in {t['steps']} steps; closest to the edge of {dist}; solve {t['solve_time_ms']['median']:.2f} ms median"
         )
         if on_trial:
             on_trial(stats)
@@ -123,7 +123,7 @@ def _execute(exp, out: Path, quiet: bool, on_trial=None) -> dict:
             summary = runner.run()
     finally:
         if exp.config.output.figures and runner.trials:
-            draw_all(out, runner.summary(), runner.trials, exp.environment)
+            draw_all(out, runner.summary(), runner.trials, exp.environment, exp.config.output.invert_y)
     console.print(f"record: {out}")
     return summary
 
@@ -220,6 +220,56 @@ def chat(
     names = ", ".join(f"θ_{k} = {v:g}" for k, v in exp.interpreter.theta.items())
     typer.echo(f"{exp.config.name}: {names}. Say e.g. what you would like it to do differently.")
     _execute(exp, out or _default_out(exp.config.name), quiet=True)
+
+
+@app.command()
+@guarded
+def sweep(
+    config: Path = typer.Argument(..., help="Sweep YAML file."),
+    out: Optional[Path] = typer.Option(
+        None, "--out", help="Output folder (default runs/sweeps/NAME); rerun it to resume."
+    ),
+    executor: str = typer.Option("local", "--executor", help="local (processes) or ray."),
+    workers: int = typer.Option(os.cpu_count() or 1, "--workers", min=1, help="Worker processes."),
+    address: Optional[str] = typer.Option(
+        None, "--address", help="Ray cluster to connect to (default: start a local one)."
+    ),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Run many simulated users and scenarios; rows go to OUT/results.jsonl, then a summary."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from chatmpc_core.sweep import run_sweep
+
+    console = Console(stderr=True)
+    progress = Progress(
+        TextColumn("runs"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+        console=console, transient=True, disable=quiet,
+    )
+    task = progress.add_task("runs", total=None)
+
+    def advance(done: int, total: int) -> None:
+        progress.update(task, completed=done, total=total)
+
+    with progress:
+        outcome = run_sweep(config, out, executor=executor, workers=workers, address=address, progress=advance)
+    if outcome.done_before:
+        console.print(f"resumed: {outcome.done_before} of {outcome.total} runs were already done")
+    console.print(f"{outcome.ran} runs in {outcome.summary['wall_s']:.1f} s; results: {outcome.out}")
+    for g in outcome.summary["groups"]:
+        label = " ".join(filter(None, (g["block"], g["cell"])))
+        prompts = g["prompts"]["mean"] if g["prompts"] else float("nan")
+        extra = ""
+        if "exceeded_corrected" in g:
+            extra = (f"; bound exceeded: paper {g['exceeded_paper']['fraction']}, "
+                     f"corrected {g['exceeded_corrected']['fraction']}")
+        if "theorem1" in g:
+            t1 = g["theorem1"]
+            extra = (f"; envelope exceeded: proof's α {t1['exceeded_paper_alpha']}, "
+                     f"corrected α {t1['exceeded_corrected_alpha']}")
+        typer.echo(f"{label}: {g['runs']} runs, converged {g['converged']:.1%}, "
+                   f"prompts {prompts:.1f} mean{extra}")
 
 
 def main() -> None:

@@ -69,7 +69,9 @@ class RuntimeConfig(Params):
 
 class OutputConfig(Params):
     figures: bool = Field(True, description="Draw trajectory and θ figures (PNG).")
-    trajectories: bool = Field(True, description="Write per-trial trajectory CSV files.")
+    invert_y: bool = Field(
+        False, description="Draw y downwards (left-handed maps such as CARLA's, where headings turn clockwise)."
+    )
 
 
 class ComponentBlock(BaseModel):

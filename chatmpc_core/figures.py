@@ -14,7 +14,7 @@ def _pyplot():
     return plt
 
 
-def draw_all(out_dir: Path, summary: dict, trials, environment) -> list[Path]:
+def draw_all(out_dir: Path, summary: dict, trials, environment, invert_y: bool = False) -> list[Path]:
     """Write ``figures/trajectories.png`` and ``figures/theta.png``; return their paths."""
     try:
         plt = _pyplot()
@@ -22,10 +22,10 @@ def draw_all(out_dir: Path, summary: dict, trials, environment) -> list[Path]:
         return []
     fig_dir = Path(out_dir) / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    return [trajectories(plt, fig_dir, trials, environment), theta(plt, fig_dir, summary)]
+    return [trajectories(plt, fig_dir, trials, environment, invert_y), theta(plt, fig_dir, summary)]
 
 
-def trajectories(plt, fig_dir: Path, trials, environment) -> Path:
+def trajectories(plt, fig_dir: Path, trials, environment, invert_y: bool = False) -> Path:
     fig, ax = plt.subplots(figsize=(6, 6.8))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     drawn_virtual = set()
@@ -39,7 +39,8 @@ def trajectories(plt, fig_dir: Path, trials, environment) -> Path:
         c = colors[i % len(colors)]
         p = [tuple(q) for q in t.positions]
         xs, ys = zip(*p)
-        label = f"trial {t.index}" + (f": {t.prompts[-1]}" if t.prompts else "")
+        said = [*t.prompts, *t.prompts_during]
+        label = f"trial {t.index}" + (f": {said[-1]}" if said else "")
         ax.plot(xs, ys, "-", color=c, lw=1.6, label=label[:60])
         ax.plot(xs[0], ys[0], "o", color=c, ms=4)
         for o in t.controller_obstacles:
@@ -52,6 +53,8 @@ def trajectories(plt, fig_dir: Path, trials, environment) -> Path:
     ax.add_patch(plt.Circle(goal, environment.goal_tolerance, color="green", alpha=0.5))
     ax.plot(*goal, "*", color="green", ms=12, label="goal")
     ax.set_aspect("equal", adjustable="datalim")
+    if invert_y:
+        ax.invert_yaxis()
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(alpha=0.3)

@@ -88,6 +88,7 @@ class TrialStats:
     prompts: list[str]
     theta: dict[str, float]
     obstacles: list[str]
+    radii: dict[str, float] = field(default_factory=dict)
     steps: int = 0
     reached_goal: bool = False
     min_distance: dict[str, float] = field(default_factory=dict)
@@ -114,6 +115,7 @@ class TrialStats:
             "collided_with": sorted(self.collided_with),
             "min_distance": self.min_distance,
             "min_path_distance": self.min_path_distance,
+            "min_clearance": {k: v - self.radii[k] for k, v in self.min_path_distance.items()},
             "steps": self.steps,
             "solve_time_ms": {
                 "median": float(np.median(times)),
@@ -121,6 +123,7 @@ class TrialStats:
                 "max": float(times.max()),
             },
             "fallbacks": self.fallbacks,
+            "controller_obstacles": self.controller_obstacles,
             "complete": self.complete,
         }
 
@@ -171,7 +174,10 @@ class Runner:
         exp, rt, rec = self.exp, self.exp.config.runtime, self.record
         plant, controller, env = exp.plant, exp.controller, exp.environment
         theta = exp.interpreter.theta
-        stats = TrialStats(trial, list(prompts), dict(theta), [o.name for o in env.obstacles])
+        stats = TrialStats(
+            trial, list(prompts), dict(theta), [o.name for o in env.obstacles],
+            {o.name: o.radius for o in env.obstacles},
+        )
         self.trials.append(stats)
         names = list(theta)
         x = plant.reset()

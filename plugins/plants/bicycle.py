@@ -1,8 +1,9 @@
-"""Kinematic bicycle with a PI speed loop (paper §V-B, eq. (15)): state [x, y, φ, v], input [δ].
+"""Kinematic bicycle with a PI speed loop (paper §V-B): state [x, y, φ, v], input [δ].
 
     z(k+1) = z(k) + v(k) Δt [cos φ(k), sin φ(k)]
     φ(k+1) = φ(k) + v(k)/L Δt δ(k),        |δ| ≤ steer_bound
-    v(k+1) = v(k) + Δt a(k),  a(k) = clip(kp e(k) + ki I(k), ±max_accel),  e = v_target - v
+    v(k+1) = max(v(k) + Δt a(k), 0),   a(k) = clip(kp e(k) + ki I(k), ±max_accel),
+    e(k) = v_target - v(k)
 
 The PI integrator I is internal to the plant (the controller only steers); it is cleared by
 ``reset``. Angles are in radians except ``heading_deg``, given in degrees as in the paper.
