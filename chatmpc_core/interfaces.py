@@ -222,6 +222,10 @@ class User(Component, ABC):
         """Prompts given between trials, before trial ``trial`` (1-based) starts."""
         return []
 
+    def set_theta(self, theta: Theta) -> None:
+        """The θ the controller runs with now, told before ``before_trial`` (simulated users
+        that hold a θ* compare it with theirs; others ignore it)."""
+
     def observe(self, observation: Observation) -> list[str]:
         """Prompts given during a trial, having seen ``observation``; called every step."""
         return []

@@ -154,6 +154,7 @@ class Runner:
                 if rt.reset_theta_each_trial and trial > 1:
                     self.exp.interpreter.reset()
                     self.record.event("theta_reset", trial=trial, theta=self.exp.interpreter.theta)
+                self.exp.user.set_theta(self.exp.interpreter.theta)
                 prompts = self.exp.user.before_trial(trial)
                 for result in self.worker.take([self.worker.submit(p) for p in prompts]):
                     self._interpreted(result, trial=trial, step=None)

@@ -125,3 +125,19 @@ def test_worker_keeps_submission_order():
     assert worker.take_ready() == []
     worker.close()
     assert threading.active_count() >= 1
+
+
+def test_simulated_users_are_told_theta_before_each_trial(tmp_path, registry):
+    """A tolerance user speaks about the θ the controller runs with, until it is satisfied."""
+    exp = load_experiment(
+        DATA / "fake_env.yaml",
+        ["runtime.trials=12", "user.type=tolerance", "user.theta_star=1.3", "user.epsilon=0.05",
+         "user.templates={gain: {'1': [faster please], '-1': [slower please]}}"],
+        registry=registry,
+    )
+    summary = Runner(exp, RunRecord(tmp_path, exp.raw.data, {})).run()
+    gains = [t["theta"]["gain"] for t in summary["trials"]]
+    # It speaks before every trial while θ is outside its tolerance (0.5 → 0.7 before trial 1).
+    assert gains == pytest.approx([0.7, 0.9, 1.1, 1.3])
+    assert [t["prompts"] for t in summary["trials"]] == [["faster please"]] * 4
+    assert abs(exp.interpreter.theta["gain"] - 1.3) <= 0.05
