@@ -203,6 +203,21 @@ def interpret(
             typer.echo(f"> {prompt}\n  {result.reply}")
 
 
+@app.command("eval-intents")
+@guarded
+def eval_intents(
+    config: Path = typer.Argument(..., help="Experiment YAML file (its extractor is evaluated)."),
+    dataset: Path = typer.Argument(..., help="Labelled prompts: one 'intent<TAB>prompt' per line; intent 'none' = out of scope."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    overrides: Optional[List[str]] = SetOption,
+):
+    """Accuracy, per-intent confusion, out-of-scope rejection and latency of an extractor."""
+    from chatmpc_core.evaluation import evaluate, format_report
+
+    result = evaluate(config, dataset, overrides)
+    typer.echo(json.dumps(result, indent=2, ensure_ascii=False) if as_json else format_report(result))
+
+
 @app.command()
 @guarded
 def chat(

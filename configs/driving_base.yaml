@@ -39,7 +39,7 @@ controller:
     front: [20.0, 0.0]
     right_front: [10.0, 0.2]
 extractor:
-  type: regex
+  type: sbert_knn          # driving_case*_regex.yaml use the patterns instead
   intents: intents/driving.yaml
 updater:
   type: additive             # θ(τ+1) = θ(τ) + s(τ): a report adds 1 to one a_i

@@ -23,7 +23,7 @@ controller:
   theta0: 0.4
   theta_bounds: [0.01, 1.0]
 extractor:
-  type: regex
+  type: sbert_knn          # all-MiniLM-L6-v2 embeddings, offline; *_regex.yaml use patterns instead
   intents: intents/navigation.yaml
 updater:
   type: multiplicative   # θ ← η^s θ with η = 2: "separate from the vase" takes θ_vase 0.4 → 0.2

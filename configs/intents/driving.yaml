@@ -16,6 +16,35 @@ intents:
       - Please avoid the left front.
       - Left front is not clear.
       - Be careful, left front is blocked.
+      # Beyond Table III: more wordings and everyday obstacles.
+      - A car is parked ahead on the left.
+      - There's a pedestrian on the front left.
+      - Something is lying in the road on the left side ahead.
+      - Look out, debris ahead to the left!
+      - There is a bicycle up ahead on the left.
+      - Careful, an animal on the left front.
+      - A rock is on the road, front left.
+      - Obstacle ahead, left side.
+      - The left side ahead is blocked.
+      - Watch out for the object on the left in front of us.
+      - There's a hole in the road ahead on the left.
+      - Someone is walking ahead on the left.
+      - Something on our left just ahead.
+      - Left front, watch out!
+      - A stopped vehicle up ahead to the left.
+      - There's a traffic cone at the left front.
+      - A fallen tree is blocking the left front.
+      - I can see an obstacle to the front left.
+      - Be careful, something is on the left ahead of us.
+      - Hazard on the left front.
+      - There is a person standing on the left up ahead.
+      - Obstruction ahead on the left-hand side.
+      - Something is in the way on the front left.
+      - Avoid the thing ahead on the left.
+      - Debris has fallen onto the road on the left ahead.
+      - There's something on the left side of the road in front of us.
+      - Heads up, left front!
+      - A branch is lying ahead on our left.
     patterns:
       - "\\bleft\\b"
   obstacle_right_front:
@@ -30,6 +59,35 @@ intents:
       - Please avoid the right front.
       - Right front is not clear.
       - Be careful, right front is blocked.
+      # Beyond Table III: more wordings and everyday obstacles.
+      - A van is parked ahead on the right.
+      - There's a pedestrian on the front right.
+      - Something is lying in the road on the right side ahead.
+      - Look out, debris ahead to the right!
+      - There is a motorbike up ahead on the right.
+      - Careful, an animal on the right front.
+      - A rock is on the road, front right.
+      - Obstacle ahead, right side.
+      - The right side ahead is blocked.
+      - Watch out for the object on the right in front of us.
+      - There's a hole in the road ahead on the right.
+      - Someone is walking ahead on the right.
+      - Something on our right just ahead.
+      - Right front, watch out!
+      - A broken-down car up ahead to the right.
+      - There's a traffic cone at the right front.
+      - A fallen tree is blocking the right front.
+      - I can see an obstacle to the front right.
+      - Be careful, something is on the right ahead of us.
+      - Hazard on the right front.
+      - There is a person standing on the right up ahead.
+      - Obstruction ahead on the right-hand side.
+      - Something is in the way on the front right.
+      - Avoid the thing ahead on the right.
+      - Debris has fallen onto the road on the right ahead.
+      - There's something on the right side of the road in front of us.
+      - Heads up, right front!
+      - A branch is lying ahead on our right.
     patterns:
       - "\\bright\\b(?!\\s+(in\\s+front|ahead|there|now|away)\\b)"
   obstacle_front:
@@ -45,6 +103,35 @@ intents:
       - Please avoid the front.
       - Front is not clear.
       - Be careful, front is blocked.
+      # Beyond Table III: more wordings and everyday obstacles.
+      - There's a car stopped right ahead of us.
+      - A pedestrian is standing in front of the car.
+      - Something is lying in the road ahead.
+      - Watch out, there's something straight ahead.
+      - Watch the debris in front of us.
+      - An animal is on the road ahead.
+      - A fallen tree is blocking the road ahead.
+      - The road ahead is blocked.
+      - Careful, an obstacle right in front of us.
+      - Obstacle in the middle of the road.
+      - Someone is walking in front of us.
+      - There's a hole in the road ahead.
+      - Something is in the way ahead.
+      - Hazard ahead!
+      - Look out in front!
+      - There is a traffic cone right in front.
+      - A stopped vehicle ahead of us.
+      - I see something on the road ahead.
+      - There's a bicycle in front of us.
+      - Danger in front of the car.
+      - Obstruction in front.
+      - The path ahead is not clear.
+      - Avoid the thing in front of us.
+      - There's a rock in front of the car.
+      - Debris has fallen onto the road in front of us.
+      - There's something in the middle of the road ahead.
+      - Heads up, straight ahead!
+      - A branch is lying right in front of the car.
     patterns:
       - "\\b(front|frontal|ahead|straight)\\b"
       - "\\b(obstacle|blocked|blocking|something in the (way|road))\\b"

@@ -1,0 +1,127 @@
+"""Intent extractors on the labelled development sets: accuracy, rejection, latency, build time.
+
+    python benchmarks/bench_intents.py                 # every alternative, both domains
+    python benchmarks/bench_intents.py --only default  # the shipped extractor only
+    python benchmarks/bench_intents.py --holdout --json out.json
+
+Each alternative is the experiment's config with ``--set`` overrides, scored by
+``chatmpc_core.evaluation.evaluate`` (the same code as ``chatmpc eval-intents``). Torch runs on
+one thread. "med ms" and "p90 ms" are wall time per prompt, "cpu ms" the thread's processor time
+(the cost on an idle machine, when others share it). The library imports are timed on their own,
+before the first build.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+DOMAINS = {
+    "navigation": (ROOT / "configs" / "navigation_env_a.yaml", ROOT / "configs" / "intents" / "navigation.yaml"),
+    "driving": (ROOT / "configs" / "driving_case1.yaml", ROOT / "configs" / "intents" / "driving.yaml"),
+}
+# The intents files list the paper's examples first: Table II has 5 per intent, Table III 8, 9, 8.
+TABLE_ROWS = {"obstacle_front": 9, "obstacle_left_front": 8, "obstacle_right_front": 8}
+TABLE_ROWS_DEFAULT = 5
+
+NO_REJECTION = ["extractor.out_of_scope=false", "extractor.min_similarity=-1",
+                "extractor.min_confidence=0", "extractor.min_margin=0"]
+
+
+def table_only(intents: Path, folder: Path) -> Path:
+    """A copy of ``intents`` with only the paper's table examples."""
+    import yaml
+
+    data = yaml.safe_load(intents.read_text(encoding="utf-8"))
+    for name, spec in data["intents"].items():
+        spec["examples"] = spec["examples"][: TABLE_ROWS.get(name, TABLE_ROWS_DEFAULT)]
+    out = folder / f"table_{intents.name}"
+    out.write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True), encoding="utf-8")
+    return out
+
+
+def alternatives(intents: Path, table: Path) -> dict[str, list[str]]:
+    sbert = ["extractor.type=sbert_knn", f"extractor.intents={intents}"]
+    return {
+        "regex": ["extractor.type=regex", f"extractor.intents={intents}"],
+        "paper: knn, table examples, no rejection": [
+            "extractor.type=sbert_knn", f"extractor.intents={table}", "extractor.classifier=knn", *NO_REJECTION
+        ],
+        "knn, all examples, no rejection": [*sbert, "extractor.classifier=knn", *NO_REJECTION],
+        "knn, all examples": [*sbert, "extractor.classifier=knn"],
+        "logreg, all examples": [*sbert, "extractor.classifier=logreg"],
+        "factored, table examples": [
+            "extractor.type=sbert_knn", f"extractor.intents={table}", "extractor.classifier=factored"
+        ],
+        "factored, no none class": [*sbert, "extractor.out_of_scope=false"],
+        "default (factored)": sbert,
+    }
+
+
+def time_imports() -> float:
+    start = time.perf_counter()
+    import sentence_transformers  # noqa: F401
+    import sklearn.linear_model  # noqa: F401
+
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", help="run only alternatives whose name contains this")
+    parser.add_argument("--domain", choices=sorted(DOMAINS), action="append")
+    parser.add_argument("--holdout", action="store_true", help="also score the hold-out sets")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--json", type=Path, help="write every result here")
+    args = parser.parse_args()
+
+    start = time.perf_counter()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    torch_s = time.perf_counter() - start
+    imports_s = time_imports()
+    from chatmpc_core.evaluation import evaluate
+
+    print(f"imports: torch {torch_s:.2f} s, sentence-transformers + scikit-learn {imports_s:.2f} s; "
+          f"torch threads {torch.get_num_threads()}")
+    results = []
+    header = (f"{'domain':<11} {'set':<8} {'alternative':<42} {'acc':>6} {'rej':>6} {'med ms':>7} "
+              f"{'p90 ms':>7} {'cpu ms':>7} {'build s':>8}")
+    print(header)
+    print("-" * len(header))
+    with tempfile.TemporaryDirectory() as tmp:
+        for domain in args.domain or sorted(DOMAINS, reverse=True):
+            config, intents = DOMAINS[domain]
+            table = table_only(intents, Path(tmp))
+            sets = ["dev", "holdout"] if args.holdout else ["dev"]
+            for name, overrides in alternatives(intents, table).items():
+                if args.only and args.only not in name:
+                    continue
+                for split in sets:
+                    dataset = ROOT / "tests" / "data" / f"{domain}_{split}.tsv"
+                    r = evaluate(config, dataset, overrides)
+                    build = r["build_seconds"]["extractor"]
+                    print(
+                        f"{domain:<11} {split:<8} {name:<42} {100 * r['accuracy']:5.1f}% "
+                        f"{100 * r['rejection_rate']:5.1f}% {r['latency_ms']['median']:7.2f} "
+                        f"{r['latency_ms']['p90']:7.2f} {r['cpu_ms']['median']:7.2f} "
+                        f"{'' if build is None else f'{build:8.2f}'}",
+                        flush=True,
+                    )
+                    results.append({"domain": domain, "set": split, "alternative": name,
+                                    "overrides": overrides, **r})
+    if args.json:
+        args.json.write_text(json.dumps({"imports_s": {"torch": torch_s, "libraries": imports_s},
+                                         "threads": args.threads, "results": results}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
