@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from chatmpc_core.config import RawConfig, problems_from, read_yaml
 from chatmpc_core.errors import ConfigError, Problem
+from chatmpc_core.interfaces import Intent
 
 
 class IntentSpec(BaseModel):
@@ -82,3 +83,15 @@ def describe(intent: IntentSpec) -> str:
         return intent.description
     moves = [f"{'raising' if s > 0 else 'lowering'} {k}" for k, s in intent.marker.items() if s]
     return ", ".join(moves).capitalize()
+
+
+def understood(intent: IntentSpec, prompt: str, confidence: float) -> Intent:
+    """The extractor's answer when ``prompt`` means ``intent``."""
+    return Intent(
+        prompt=prompt,
+        name=intent.name,
+        marker=dict(intent.marker),
+        confidence=float(confidence),
+        understood=True,
+        description=describe(intent),
+    )

@@ -12,7 +12,7 @@ from pydantic import Field
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.config import RawConfig, read_yaml
 from chatmpc_core.errors import ConfigError, ComponentError
-from chatmpc_core.intents import describe, load_intents
+from chatmpc_core.intents import load_intents, understood
 
 
 class RegexParams(Params):
@@ -45,14 +45,7 @@ class RegexExtractor(IntentExtractor):
     def extract(self, prompt: str) -> Intent:
         for intent, pattern in self.compiled:
             if pattern.search(prompt):
-                return Intent(
-                    prompt=prompt,
-                    name=intent.name,
-                    marker=dict(intent.marker),
-                    confidence=1.0,
-                    understood=True,
-                    description=describe(intent),
-                )
+                return understood(intent, prompt, 1.0)
         return Intent.not_understood(prompt)
 
 
