@@ -10,6 +10,7 @@ __version__ = "0.1.0"
 
 _EXPORTS = {
     "hookimpl": "chatmpc_core.hookspecs",
+    "LLMBackend": "chatmpc_core.llm",
     **{
         name: "chatmpc_core.interfaces"
         for name in (

@@ -321,7 +321,7 @@ def validate_params(raw: RawConfig, block_name: str, cls: type, context: Any) ->
         fields = ", ".join(sorted(cls.Params.model_fields))
         problems = [
             Problem(f"{p.message} (fields of {block['type']!r}: {fields or 'none'})", p.file, p.line, p.field)
-            if p.message == "unknown field"
+            if p.message == "unknown field" and p.field and p.field.count(".") == 1
             else p
             for p in problems
         ]
