@@ -330,10 +330,11 @@ def test_unknown_backend_type_lists_the_registered_ones(tmp_path):
     assert "llamafile" in problem.message and "transformers" in problem.message
 
 
-def test_a_third_party_backend_is_usable_by_name(tmp_path):
+def test_a_third_party_backend_is_usable_by_name(tmp_path, _fake_backend_registered):
     from chatmpc_core.experiment import load_experiment
 
-    exp = load_experiment(_config(tmp_path, "    type: fake\n    answer: closer_to_toy\n"))
+    config = _config(tmp_path, "    type: fake\n    answer: closer_to_toy\n")
+    exp = load_experiment(config, registry=_fake_backend_registered)
     assert isinstance(exp.extractor.backend, Fake)
     assert exp.extractor.extract("Go near the toy").marker == {"toy": 1}
 

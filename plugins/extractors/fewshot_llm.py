@@ -33,7 +33,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.errors import ComponentError
-from chatmpc_core.intents import IntentSpec, describe, load_intents
+from chatmpc_core.intents import IntentSpec, describe, load_intents, understood
 from chatmpc_core.llm import LLMBackend, LLMError, LLMTimeout
 
 # Out-of-scope demonstrations: an intents file only holds prompts that move θ, and a model that
@@ -390,15 +390,7 @@ class FewShotLLMExtractor(IntentExtractor):
     def _intent(self, prompt: str, label: str, confidence: float) -> Intent:
         if label == self.params.none_label:
             return Intent.not_understood(prompt, confidence)
-        intent = self.by_label[label]
-        return Intent(
-            prompt=prompt,
-            name=intent.name,
-            marker=dict(intent.marker),
-            confidence=confidence,
-            understood=True,
-            description=describe(intent),
-        )
+        return understood(self.by_label[label], prompt, confidence)
 
     def extract(self, prompt: str) -> Intent:
         """Classify ``prompt`` within ``timeout_s``; raises LLMTimeout or LLMError otherwise."""
