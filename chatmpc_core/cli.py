@@ -188,16 +188,10 @@ def interpret(
     for prompt in items:
         result = exp.interpreter.interpret(prompt)
         if as_json:
-            typer.echo(json.dumps({
-                "prompt": result.prompt,
-                "intent": result.intent,
-                "marker": result.marker,
-                "confidence": result.confidence,
-                "understood": result.understood,
-                "command": result.command,
-                "theta": result.theta_after,
-                "reply": result.reply,
-            }, ensure_ascii=False))
+            row = result.as_dict()
+            keys = ("prompt", "intent", "marker", "confidence", "understood", "command")
+            out = {**{k: row[k] for k in keys}, "theta": row["theta_after"], "reply": row["reply"]}
+            typer.echo(json.dumps(out, ensure_ascii=False))
         else:
             typer.echo(f"> {prompt}\n  {result.reply}")
 

@@ -18,8 +18,6 @@ from pydantic import BaseModel, Field, ValidationError, field_validator
 from chatmpc_core.errors import ConfigError, Problem
 from chatmpc_core.interfaces import Params
 
-COMPONENTS = ("plant", "controller", "extractor", "updater", "user")
-
 Location = tuple[str, int | None]  # (file, line)
 PathKey = tuple[Any, ...]
 

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from chatmpc_core.config import ExperimentConfig, RawConfig, load_config, validate_params
-from chatmpc_core.errors import ComponentError, ConfigError, Problem
+from chatmpc_core.errors import ComponentError, ConfigError
 from chatmpc_core.interfaces import (
     Context,
     Controller,
@@ -129,5 +129,3 @@ def load_experiment(
     config, raw = load_config(path, overrides)
     return build(config, raw, registry, user_type)
 
-
-__all__ = ["Experiment", "build", "load_experiment", "environment_of", "Problem"]

@@ -45,7 +45,6 @@ class Failure:
 class Registry:
     entries: dict[str, dict[str, Entry]] = field(default_factory=lambda: {k: {} for k in KINDS})
     failures: list[Failure] = field(default_factory=list)
-    manager: pluggy.PluginManager | None = None
 
     def get(self, kind: str, name: str) -> Entry:
         """The entry for ``name``; KeyError with a message listing what exists."""
@@ -86,7 +85,6 @@ def load_registry(extra_plugins: tuple[tuple[str, ModuleType | object], ...] = (
     registry = Registry()
     pm = pluggy.PluginManager(ENTRY_POINT_GROUP)
     pm.add_hookspecs(hookspecs)
-    registry.manager = pm
     allowed = _allowed()
 
     plugins: list[tuple[str, str, object]] = []

@@ -539,22 +539,23 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def _user_params(block: dict, per: dict, entry) -> dict:
+def _block_params(block: dict, per: dict, entry, drawn: tuple[str, ...]) -> dict:
+    """A component block's parameters, with the run's drawn values of ``drawn`` filled in
+    where the component has such a field."""
     params = {k: v for k, v in block.items() if k != "type"}
     fields = entry.cls.Params.model_fields
-    for name in ("theta_star", "epsilon"):
+    for name in drawn:
         if name in fields and per.get(name):
             params[name] = per[name]
     return params
+
+
+def _user_params(block: dict, per: dict, entry) -> dict:
+    return _block_params(block, per, entry, ("theta_star", "epsilon"))
 
 
 def _updater_params(block: dict, per: dict, entry) -> dict:
-    params = {k: v for k, v in block.items() if k != "type"}
-    fields = entry.cls.Params.model_fields
-    for name in ("eta0", "gamma"):
-        if name in fields and per.get(name):
-            params[name] = per[name]
-    return params
+    return _block_params(block, per, entry, ("eta0", "gamma"))
 
 
 def _construct(entry, block: dict, context: Context, loc: _Locator | None, path: tuple, build: bool = True):
