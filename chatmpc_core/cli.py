@@ -80,20 +80,15 @@ def run(
     _execute(exp, out or _default_out(exp.config.name), quiet=quiet)
 
 
-def _execute(exp, out: Path, quiet: bool, on_trial=None) -> dict:
+def _execute(exp, out: Path, quiet: bool) -> dict:
+    """Run a session with a progress bar and a line per trial; exit 1 if a trial failed."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from chatmpc_core.figures import draw_all
-    from chatmpc_core.record import RunRecord
-    from chatmpc_core.runtime import Runner
+    from chatmpc_core.runtime import RunListener
+    from chatmpc_core.session import run_session
 
     console = Console(stderr=True)
-    plugins = {
-        f"{kind}:{getattr(exp.config, kind).type}": exp.registry.get(kind, getattr(exp.config, kind).type).distribution
-        for kind in ("plant", "controller", "extractor", "updater", "user")
-    }
-    record = RunRecord(out, exp.raw.data, plugins)
     console.print(f"[bold]{exp.config.name}[/]: writing the record to {out}")
     progress = Progress(
         TextColumn("trial {task.fields[trial]}"), BarColumn(), MofNCompleteColumn(),
@@ -104,26 +99,24 @@ def _execute(exp, out: Path, quiet: bool, on_trial=None) -> dict:
     def advance(trial: int, step: int, total: int) -> None:
         progress.update(task, completed=step, trial=trial)
 
-    def trial_done(stats) -> None:
-        progress.reset(task, total=exp.config.runtime.max_steps)
-        t = stats.as_dict()
-        dist = ", ".join(f"{k} {v:.2f} m" for k, v in t["min_clearance"].items())
-        console.print(
-            f"trial {t['index']}: {'reached the goal' if t['reached_goal'] else 'did not reach the goal'}"
-            f"{', COLLIDED with ' + ', '.join(t['collided_with']) if t['collided'] else ''}"
-            f" in {t['steps']} steps; closest to the edge of {dist}; solve {t['solve_time_ms']['median']:.2f} ms median"
-        )
-        if on_trial:
-            on_trial(stats)
+    class TrialLines(RunListener):
+        def on_trial_end(self, t: dict) -> None:
+            progress.reset(task, total=exp.config.runtime.max_steps)
+            dist = ", ".join(f"{k} {v:.2f} m" for k, v in t["min_clearance"].items())
+            console.print(
+                f"trial {t['index']}: {'reached the goal' if t['reached_goal'] else 'did not reach the goal'}"
+                f"{', COLLIDED with ' + ', '.join(t['collided_with']) if t['collided'] else ''}"
+                f" in {t['steps']} steps; closest to the edge of {dist}; solve {t['solve_time_ms']['median']:.2f} ms median"
+                f"{'; ERROR: ' + t['error'] if t['error'] else ''}"
+            )
 
-    runner = Runner(exp, record, progress=advance, on_trial=trial_done)
-    try:
-        with progress:
-            summary = runner.run()
-    finally:
-        if exp.config.output.figures and runner.trials:
-            draw_all(out, runner.summary(), runner.trials, exp.environment, exp.config.output.invert_y)
+    with progress:
+        summary = run_session(exp, out, listener=TrialLines(), progress=advance)
     console.print(f"record: {out}")
+    if summary["errors"]:
+        _err(f"error while running: {len(summary['errors'])} trial(s) ended with an error "
+             f"(first: trial {summary['errors'][0]['trial']}: {summary['errors'][0]['error']})")
+        raise typer.Exit(EXIT_FAILURE)
     return summary
 
 

@@ -113,6 +113,12 @@ class Plant(Component, ABC):
 
     dt: float
 
+    @property
+    @abstractmethod
+    def input_dim(self) -> int:
+        """How many numbers u(k) has: the runtime refuses a controller output of another shape.
+        A plant declares it as a class attribute (``input_dim = 2``) or a property."""
+
     @abstractmethod
     def reset(self) -> np.ndarray:
         """Put the plant in its initial state and return that state x(0)."""
@@ -133,6 +139,18 @@ class Plant(Component, ABC):
         """
         t = np.linspace(0.0, 1.0, samples)[:, None]
         return (1 - t) * self.position(x) + t * self.position(x_next)
+
+    def heading(self, x: np.ndarray) -> float | None:
+        """Which way the plant faces in state x (radians in the plane's frame), or None where it
+        has no heading (the default; for a point mass at rest, say). Shown by live views."""
+        return None
+
+    def safe_input(self, x: np.ndarray) -> np.ndarray:
+        """The input applied for a step where the controller faulted (it raised, or returned a
+        non-finite or wrong-shaped u). The default is zeros: no acceleration for an
+        integrator, straight wheels for a car whose speed loop is inside the plant. A plant
+        with a better way to hold still overrides it."""
+        return np.zeros(self.input_dim)
 
 
 @dataclass

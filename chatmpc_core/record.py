@@ -99,11 +99,16 @@ class RunRecord:
             self.dir / "trajectories" / f"trial_{trial:02d}.csv", "w", newline="", encoding="utf-8"
         )
         self._writer = csv.writer(self._trajectory)
+        self._flushed = time.monotonic()
         self._writer.writerow(columns)
 
     def row(self, values: list[Any]) -> None:
         if self._writer is not None:
             self._writer.writerow(values)
+            now = time.monotonic()
+            if now - self._flushed >= 1.0:  # a killed run keeps all but its last second of rows
+                self._trajectory.flush()
+                self._flushed = now
 
     def end_trajectory(self) -> None:
         if self._trajectory is not None:

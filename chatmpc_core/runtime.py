@@ -4,33 +4,68 @@ Prompts go through a queue to a worker thread; the control loop never calls the 
 update applies at the next control step after it is ready. In simulated time (the default) the
 plant does not move while the computer thinks, so for reproducibility an update computed from a
 prompt said at step k applies at step k+1 exactly; with ``runtime.realtime`` the loop is paced at
-one step per Δt of wall time and never waits: the update applies at the first step after the
-worker finishes, however many steps that takes.
+one step per Δt (divided by the speed factor of a :class:`RunControl`) of wall time and never
+waits: the update applies at the first step after the worker finishes, however many steps that
+takes.
+
+A :class:`RunControl` steers a run from other threads (pause, speed, next or restart trial, stop,
+prompts said now); a :class:`RunListener` watches it (every step's :class:`StepFrame`, every
+interpretation and record event). Every controller output is checked (finite, the plant's
+``input_dim``): a fault applies ``Plant.safe_input`` for that step, is recorded as a
+``controller_fault`` and counted in the fallbacks; :data:`MAX_CONTROLLER_FAULTS` in a row end the
+trial with an ``error`` event, as does a plant state that is not finite.
 """
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
 from chatmpc_core.experiment import Experiment
-from chatmpc_core.interfaces import Observation
+from chatmpc_core.interfaces import Action, Observation
 from chatmpc_core.interpreter import Interpretation
 from chatmpc_core.record import RunRecord
+from chatmpc_core.trials import ObstacleField, TrajectorySchema, TrialStats, obstacle_dicts
+
+__all__ = [
+    "InterpreterWorker", "MAX_CONTROLLER_FAULTS", "RunControl", "RunListener", "Runner",
+    "StepFrame", "TrialStats",
+]
+
+MAX_CONTROLLER_FAULTS = 3
+"""Consecutive controller faults (raise, non-finite or wrong-shaped u) that end a trial."""
+SUMMARY_EVERY_S = 1.0
+"""The summary is rewritten at least this often (wall time) while a trial runs."""
+
+
+# --- the interpreter's thread ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WorkerFault:
+    """What the worker hands back for a prompt whose interpretation raised."""
+
+    prompt: str
+    error: str
 
 
 class InterpreterWorker:
-    """Interprets prompts one at a time, in order, on a daemon thread."""
+    """Interprets prompts one at a time, in order, on a daemon thread.
 
-    def __init__(self, interpret: Callable[[str], Interpretation]) -> None:
+    Whatever ``interpret`` raises, the thread goes on: that prompt's result is a
+    :class:`WorkerFault` and the next prompt is served."""
+
+    def __init__(self, interpret: Callable[[str], Any]) -> None:
         self._interpret = interpret
         self._inbox: queue.Queue = queue.Queue()
-        self._done: dict[int, Interpretation] = {}
+        self._done: dict[int, Any] = {}
         self._order: list[int] = []
         self._lock = threading.Condition()
         self._next = 0
@@ -51,25 +86,31 @@ class InterpreterWorker:
             if item is None:
                 return
             ticket, prompt = item
-            result = self._interpret(prompt)
+            try:
+                result = self._interpret(prompt)
+            except BaseException as exc:  # noqa: BLE001 - the worker must outlive any component
+                result = WorkerFault(prompt, f"{type(exc).__name__}: {exc}")
             with self._lock:
                 self._done[ticket] = result
                 self._lock.notify_all()
 
-    def take_ready(self) -> list[Interpretation]:
+    def take_ready(self) -> list:
         """Finished interpretations in submission order, without waiting."""
         with self._lock:
             return self._pop_ready()
 
-    def take(self, tickets: list[int]) -> list[Interpretation]:
+    def take(self, tickets: list[int]) -> list:
         """Wait for ``tickets`` (and everything before them), then return what is finished."""
         with self._lock:
             if tickets:
                 last = max(tickets)
-                self._lock.wait_for(lambda: all(t in self._done for t in self._order if t <= last))
+                self._lock.wait_for(
+                    lambda: all(t in self._done for t in self._order if t <= last)
+                    or not self._thread.is_alive()
+                )
             return self._pop_ready()
 
-    def _pop_ready(self) -> list[Interpretation]:
+    def _pop_ready(self) -> list:
         out = []
         while self._order and self._order[0] in self._done:
             out.append(self._done.pop(self._order.pop(0)))
@@ -80,52 +121,234 @@ class InterpreterWorker:
         self._thread.join(timeout=5)
 
 
+# --- steering and watching a run from other threads -------------------------------------------
+
+
+class RunControl:
+    """Steers a running :class:`Runner`; every method may be called from any thread.
+
+    ``hold_between_trials``: the runner waits before each trial (still interpreting prompts
+    said meanwhile) until :meth:`start`, :meth:`next_trial` or :meth:`stop`."""
+
+    SPEED_RANGE = (0.25, 4.0)
+
+    def __init__(self, hold_between_trials: bool = False, speed: float = 1.0) -> None:
+        self._cond = threading.Condition()
+        self.hold_between_trials = hold_between_trials
+        self._speed = self._clamp(speed)
+        self._paused = False
+        self._go = False
+        self._request: str | None = None  # "user" (next trial) or "restart", for the trial now
+        self._stop = False
+        self._said: deque[tuple[str, str]] = deque()
+        self._trial = 0
+        self._step = 0
+        self._state = "waiting"
+
+    # what a console, a page or a test calls
+
+    def start(self) -> None:
+        """Let the next trial begin (when holding between trials)."""
+        with self._cond:
+            self._go = True
+            self._cond.notify_all()
+
+    def pause(self) -> None:
+        with self._cond:
+            self._paused = True
+            self._cond.notify_all()
+
+    def resume(self) -> None:
+        with self._cond:
+            self._paused = False
+            self._cond.notify_all()
+
+    def set_speed(self, factor: float) -> float:
+        """Real-time pacing at one step per Δt / factor, factor clamped to 0.25…4; returns it."""
+        with self._cond:
+            self._speed = self._clamp(factor)
+            self._cond.notify_all()
+            return self._speed
+
+    def next_trial(self) -> None:
+        """End the current trial now (``ended_by: "user"``), or start the next when holding."""
+        with self._cond:
+            if self._state in ("running", "paused"):
+                self._request = "user"
+            else:
+                self._go = True
+            self._cond.notify_all()
+
+    def restart_trial(self) -> None:
+        """Abandon the current trial and run the same trial again from x0, θ as it is now."""
+        with self._cond:
+            if self._state in ("running", "paused"):
+                self._request = "restart"
+                self._cond.notify_all()
+
+    def stop(self) -> None:
+        """End the run cleanly after the current step; the record completes."""
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+
+    def say(self, text: str, source: str = "console") -> None:
+        """A prompt said now: submitted at the next control step during a trial (recorded as a
+        ``prompt`` event), interpreted at once between trials."""
+        with self._cond:
+            self._said.append((str(text), str(source)))
+            self._cond.notify_all()
+
+    # status
+
+    @property
+    def paused(self) -> bool:
+        return self._paused
+
+    @property
+    def speed(self) -> float:
+        return self._speed
+
+    @property
+    def trial(self) -> int:
+        return self._trial
+
+    @property
+    def step(self) -> int:
+        return self._step
+
+    @property
+    def state(self) -> str:
+        """'waiting' (before or between trials), 'running', 'paused' or 'finished'."""
+        with self._cond:
+            if self._state == "running" and self._paused:
+                return "paused"
+            return self._state
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop
+
+    # what the runner calls
+
+    @classmethod
+    def _clamp(cls, factor: float) -> float:
+        lo, hi = cls.SPEED_RANGE
+        factor = float(factor)
+        return 1.0 if math.isnan(factor) else min(max(factor, lo), hi)
+
+    def _enter(self, state: str, trial: int | None = None, step: int | None = None) -> None:
+        with self._cond:
+            self._state = state
+            self._trial = self._trial if trial is None else trial
+            self._step = self._step if step is None else step
+            if state == "running":
+                self._request = None
+
+    def _at_step(self, step: int) -> None:
+        self._step = step
+
+    def _take_said(self) -> list[tuple[str, str]]:
+        with self._cond:
+            out = list(self._said)
+            self._said.clear()
+            return out
+
+    def _take_request(self) -> str | None:
+        with self._cond:
+            if self._stop:
+                return "stop"
+            request, self._request = self._request, None
+            return request
+
+    def _wait_paused(self, serve: Callable[[list[tuple[str, str]]], None]) -> bool:
+        """Block while paused (and no request is pending), serving what is said meanwhile;
+        whether it waited."""
+        waited = False
+        with self._cond:
+            while self._paused and not self._stop and self._request is None:
+                said = list(self._said)
+                self._said.clear()
+                if said:
+                    self._cond.release()
+                    try:
+                        serve(said)
+                    finally:
+                        self._cond.acquire()
+                    continue
+                waited = True
+                self._cond.wait(0.25)
+        return waited
+
+    def _hold(self, serve: Callable[[list[tuple[str, str]]], None]) -> bool:
+        """Wait for start/next/stop when holding, serving what is said; False on stop."""
+        with self._cond:
+            while self.hold_between_trials and not self._go and not self._stop:
+                said = list(self._said)
+                self._said.clear()
+                if said:
+                    self._cond.release()
+                    try:
+                        serve(said)
+                    finally:
+                        self._cond.acquire()
+                    continue
+                self._cond.wait(0.25)
+            self._go = False
+            return not self._stop
+
+
 @dataclass
-class TrialStats:
-    """What a trial did, accumulated step by step."""
+class StepFrame:
+    """One control step as a live view sees it. The last frame of a trial (the final sample,
+    after which no input is applied) has ``u`` None."""
 
-    index: int
-    prompts: list[str]
+    trial: int
+    step: int
+    time: float
+    x: list[float]
+    position: list[float]
+    heading: float | None
+    u: list[float] | None
     theta: dict[str, float]
-    obstacles: list[str]
-    radii: dict[str, float] = field(default_factory=dict)
-    steps: int = 0
-    reached_goal: bool = False
-    min_distance: dict[str, float] = field(default_factory=dict)
-    min_path_distance: dict[str, float] = field(default_factory=dict)
-    collided_with: set[str] = field(default_factory=set)
-    solve_times: list[float] = field(default_factory=list)
-    fallbacks: int = 0
-    prompts_during: list[str] = field(default_factory=list)
-    positions: list[np.ndarray] = field(default_factory=list)
-    complete: bool = False
-    final_theta: dict[str, float] = field(default_factory=dict)
-    controller_obstacles: list[dict] = field(default_factory=list)
+    plan: list[list[float]] | None
+    obstacles: list[dict]
+    solve_time_ms: float
+    fallback: str | None
+    interval_ms: float | None
+    """Wall time since the previous step's frame (None for a trial's first)."""
 
-    def as_dict(self) -> dict:
-        times = np.asarray(self.solve_times) if self.solve_times else np.zeros(1)
-        return {
-            "index": self.index,
-            "prompts": self.prompts,
-            "prompts_during": self.prompts_during,
-            "theta": self.theta,
-            "theta_final": self.final_theta,
-            "reached_goal": self.reached_goal,
-            "collided": bool(self.collided_with),
-            "collided_with": sorted(self.collided_with),
-            "min_distance": self.min_distance,
-            "min_path_distance": self.min_path_distance,
-            "min_clearance": {k: v - self.radii[k] for k, v in self.min_path_distance.items()},
-            "steps": self.steps,
-            "solve_time_ms": {
-                "median": float(np.median(times)),
-                "p90": float(np.percentile(times, 90)),
-                "max": float(times.max()),
-            },
-            "fallbacks": self.fallbacks,
-            "controller_obstacles": self.controller_obstacles,
-            "complete": self.complete,
-        }
+
+class RunListener:
+    """Watches a run; every method is called on the control thread and must not block. A
+    listener that raises is reported once as a ``listener_error`` event and then ignored for
+    that method."""
+
+    def on_trial_start(self, trial: int, theta: dict, x0: list[float]) -> None: ...
+    def on_step(self, frame: StepFrame) -> None: ...
+    def on_interpretation(self, trial: int, step: int | None, result: Interpretation) -> None: ...
+    def on_trial_end(self, stats: dict) -> None: ...
+    def on_run_end(self, summary: dict) -> None: ...
+    def on_event(self, kind: str, data: dict) -> None: ...
+
+
+# --- the run ----------------------------------------------------------------------------------
+
+
+@dataclass
+class _Trial:
+    """The loop's state for one trial."""
+
+    stats: TrialStats
+    x: np.ndarray
+    theta: dict[str, float]
+    schema: TrajectorySchema
+    pending: list[int] = field(default_factory=list)
+    faults: int = 0
+    at_goal: bool = False
+    ended_by: str | None = None
+    last_frame: float | None = None
+    deadline: float = 0.0
 
 
 class Runner:
@@ -133,155 +356,293 @@ class Runner:
         self,
         experiment: Experiment,
         record: RunRecord,
+        *,
+        control: RunControl | None = None,
+        listener: RunListener | None = None,
         progress: Callable[[int, int, int], None] | None = None,
-        on_trial: Callable[[TrialStats], None] | None = None,
     ) -> None:
         self.exp = experiment
         self.record = record
+        self.control = control or RunControl()
+        self.listener = listener or RunListener()
+        self.watched = listener is not None
         self.progress = progress
-        self.on_trial = on_trial
         self.trials: list[TrialStats] = []
         self.theta_history: list[dict] = [dict(experiment.interpreter.theta)]
+        self.errors: list[dict] = []
         self.worker = InterpreterWorker(experiment.interpreter.interpret)
+        self.field = ObstacleField(experiment.environment.obstacles)
         self._interrupted = False
+        self._listener_failed: set[str] = set()
+        self._summary_at = 0.0
 
-    # --- the run ---------------------------------------------------------------------------
+    # --- the run -------------------------------------------------------------------------------
 
-    def run(self) -> dict:
-        rt = self.exp.config.runtime
+    def run(self, *, final: bool = True) -> dict:
+        """Run every trial; return the summary. ``final``: write it with ``complete: true``
+        (a session that draws figures afterwards passes False and completes it itself)."""
+        rt, exp, control = self.exp.config.runtime, self.exp, self.control
         try:
-            for trial in range(1, rt.trials + 1):
+            trial = 1
+            while trial <= rt.trials and not control.stopping:
                 if rt.reset_theta_each_trial and trial > 1:
-                    self.exp.interpreter.reset()
-                    self.record.event("theta_reset", trial=trial, theta=self.exp.interpreter.theta)
-                self.exp.user.set_theta(self.exp.interpreter.theta)
-                prompts = self.exp.user.before_trial(trial)
-                for result in self.worker.take([self.worker.submit(p) for p in prompts]):
-                    self._interpreted(result, trial=trial, step=None)
-                if not self.exp.user.wants_more(trial):
+                    exp.interpreter.reset()
+                    self._event("theta_reset", trial=trial, theta=exp.interpreter.theta)
+                exp.user.set_theta(exp.interpreter.theta)
+                prompts = list(exp.user.before_trial(trial))
+                self._between(trial, prompts, [(p, None) for p in prompts])
+                if not exp.user.wants_more(trial):
                     break
-                self._episode(trial, prompts)
-            return self._write_summary(complete=True)
+                if not control._hold(lambda said: self._between(trial, prompts, said, True)):
+                    break
+                self._between(trial, prompts, control._take_said(), True)
+                while self._episode(trial, prompts) == "restart":
+                    pass
+                trial += 1
+            control._enter("finished")
+            summary = self.summary(complete=True)
+            self.record.summary(summary if final else self.summary(complete=False))
+            if final:
+                self._notify(self.listener.on_run_end, summary)
+            return summary
         except KeyboardInterrupt:
             self._interrupted = True
-            self.record.event("interrupted")
+            self._event("interrupted")
+            self._write_summary(complete=False)
+            raise
+        except Exception as exc:
+            self._event("error", trial=control.trial, step=control.step, error=_describe(exc))
             self._write_summary(complete=False)
             raise
         finally:
+            control._enter("finished")
             self.worker.close()
             self.record.close()
 
-    def _episode(self, trial: int, prompts: list[str]) -> None:
-        exp, rt, rec = self.exp, self.exp.config.runtime, self.record
-        plant, controller, env = exp.plant, exp.controller, exp.environment
-        theta = exp.interpreter.theta
-        stats = TrialStats(
-            trial, list(prompts), dict(theta), [o.name for o in env.obstacles],
-            {o.name: o.radius for o in env.obstacles},
-        )
-        self.trials.append(stats)
-        names = list(theta)
-        x = plant.reset()
-        controller.reset(x)
-        controller.set_theta(theta, x)
-        rec.event("trial_start", trial=trial, theta=theta, x0=x)
-        centers = np.array([o.center for o in env.obstacles]).reshape(-1, 2)
-        radii = np.array([o.radius for o in env.obstacles])
-        goal = np.asarray(env.goal)
-        pending: list[int] = []
-        t0 = time.perf_counter()
-        for k in range(rt.max_steps):
-            # θ updates computed since the last step apply now, before this step's control.
-            ready = self.worker.take_ready() if rt.realtime else self.worker.take(pending)
-            pending = []
+    def _between(self, trial: int, prompts: list[str], said: list[tuple[str, str | None]],
+                 record: bool = False) -> None:
+        """Interpret prompts said before ``trial`` at once, in order."""
+        for text, source in said:
+            if record:
+                prompts.append(text)
+                self._event("prompt", trial=trial, step=None, time=None, prompt=text, source=source or "user")
+        tickets = [self.worker.submit(text) for text, _ in said]
+        for result in self.worker.take(tickets):
+            self._interpreted(result, trial=trial, step=None)
+
+    def _episode(self, trial: int, prompts: list[str]) -> str | None:
+        """One trial; returns how it ended."""
+        t = self._start_trial(trial, prompts)
+        k = 0
+        while t.ended_by is None:
+            if self.control._wait_paused(lambda said: self._prompts(t, k, said)):
+                t.deadline = time.perf_counter()  # real-time pacing starts afresh after a pause
+            ready = self.worker.take_ready() if self.exp.config.runtime.realtime else self.worker.take(t.pending)
+            t.pending = []
             for result in ready:
-                self._interpreted(result, trial=trial, step=k)
-                controller.set_theta(result.theta_after, x)
-                theta = result.theta_after
-            pos = plant.position(x)
-            dist = np.linalg.norm(centers - pos, axis=1) if len(radii) else np.zeros(0)
-            obs = Observation(trial, k, k * plant.dt, x.copy(), pos, dict(zip(stats.obstacles, dist.tolist())))
-            for prompt in exp.user.observe(obs):
-                stats.prompts_during.append(prompt)
-                rec.event("prompt", trial=trial, step=k, prompt=prompt)
-                pending.append(self.worker.submit(prompt))
-            self._account_sample(stats, pos, dist, radii)
-            if rt.stop_at_goal and np.linalg.norm(pos - goal) <= env.goal_tolerance:
-                stats.reached_goal = True
-                break
-            action = controller.act(x)
-            stats.solve_times.append(action.solve_time_ms)
+                t.theta = self._interpreted(result, trial, k, t.x)
+            if k < self.exp.config.runtime.max_steps:
+                self._prompts(t, k, self._heard(t, k))
+            t.at_goal = self._sample(t, k)
+            t.ended_by = self._ending(t, k)
+            if t.ended_by is None:
+                self._control_step(t, k)
+                k += 1
+        return self._end_trial(t)
+
+    def _start_trial(self, trial: int, prompts: list[str]) -> _Trial:
+        exp = self.exp
+        theta = exp.interpreter.theta
+        x = exp.plant.reset()
+        t = _Trial(TrialStats.start(trial, prompts, theta, exp.environment), x, theta,
+                   TrajectorySchema(len(x), exp.plant.input_dim, list(theta)))
+        self.trials.append(t.stats)
+        self.control._enter("running", trial=trial, step=0)
+        exp.controller.reset(x)
+        exp.controller.set_theta(theta, x)
+        self._event("trial_start", trial=trial, theta=theta, x0=x)
+        self.record.start_trajectory(trial, t.schema.columns)
+        self._notify(self.listener.on_trial_start, trial, dict(theta), np.asarray(x, dtype=float).tolist())
+        t.deadline = time.perf_counter()
+        if not _finite(x):
+            self._trial_error(t, 0, f"the plant's initial state is not finite: {x.tolist()}")
+        return t
+
+    def _heard(self, t: _Trial, k: int) -> list[tuple[str, str | None]]:
+        """Prompts of the experiment's user at this step, then those said to the control."""
+        plant = self.exp.plant
+        pos = plant.position(t.x)
+        dist = self.field.distances(pos)
+        obs = Observation(t.stats.index, k, k * plant.dt, t.x.copy(), pos,
+                          dict(zip(self.field.names, dist.tolist())))
+        return [(p, None) for p in self.exp.user.observe(obs)] + self.control._take_said()
+
+    def _prompts(self, t: _Trial, k: int, said: list[tuple[str, str | None]]) -> None:
+        for text, source in said:
+            t.stats.prompts_during.append(text)
+            self._event("prompt", trial=t.stats.index, step=k, time=round(k * self.exp.plant.dt, 6),
+                        prompt=text, source=source or "user")
+            t.pending.append(self.worker.submit(text))
+
+    def _sample(self, t: _Trial, k: int) -> bool:
+        """Account the position at step k; whether it is in the goal region."""
+        pos = self.exp.plant.position(t.x)
+        t.stats.sample(pos, self.field.distances(pos))
+        env = self.exp.environment
+        return bool(np.linalg.norm(pos - np.asarray(env.goal)) <= env.goal_tolerance)
+
+    def _ending(self, t: _Trial, k: int) -> str | None:
+        """How the trial ends at step k (after its sample), or None to go on."""
+        rt = self.exp.config.runtime
+        request = self.control._take_request()
+        if request is None and t.at_goal and rt.stop_at_goal:
+            request = "goal"
+        if request is None and k >= rt.max_steps:
+            request = "max_steps"
+        if request is not None and request != "restart":
+            self._frame(t, k, None, None)
+        return request
+
+    def _control_step(self, t: _Trial, k: int) -> None:
+        exp, rt = self.exp, self.exp.config.runtime
+        action, u = self._checked_action(t, k)
+        t.stats.stepped(action.solve_time_ms, action.fallback)
+        try:
+            x_next = np.asarray(exp.plant.step(u), dtype=float)
+        except Exception as exc:
+            return self._trial_error(t, k, f"the plant failed to step: {_describe(exc)}")
+        self.record.row(t.schema.row(k, k * exp.plant.dt, t.x, exp.plant.position(t.x), u, t.theta,
+                                     action.solve_time_ms, action.fallback))
+        self._frame(t, k, u, action)
+        if not _finite(x_next):
+            return self._trial_error(t, k + 1, f"the plant's state is not finite after step {k}: {x_next.tolist()}")
+        t.stats.path(self.field.path_distances(exp.plant.path(t.x, u, x_next, rt.path_samples)))
+        t.x = x_next
+        self.control._at_step(k + 1)
+        if self.progress:
+            self.progress(t.stats.index, k + 1, rt.max_steps)
+        if time.perf_counter() - self._summary_at >= SUMMARY_EVERY_S:
+            self._write_summary(complete=False)
+        if rt.realtime:
+            t.deadline += exp.plant.dt / self.control.speed
+            delay = t.deadline - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+
+    def _checked_action(self, t: _Trial, k: int) -> tuple[Action, np.ndarray]:
+        """The controller's action for x(k) if it is a finite input of the plant's shape; else
+        ``Plant.safe_input`` as a ``controller_fault`` fallback."""
+        plant = self.exp.plant
+        start = time.perf_counter()
+        try:
+            action = self.exp.controller.act(t.x)
+            u = np.asarray(action.u, dtype=float)
+            if u.shape != (plant.input_dim,):
+                raise ValueError(f"u has shape {u.shape}, the plant takes ({plant.input_dim},)")
+            if not _finite(u):
+                raise ValueError(f"u is not finite: {u.tolist()}")
             if action.fallback:
-                stats.fallbacks += 1
-                rec.event("solver_fallback", trial=trial, step=k, fallback=action.fallback, status=action.status)
-            u = np.ravel(action.u)
-            if k == 0:
-                rec.start_trajectory(
-                    trial,
-                    ["step", "time", *[f"x{i}" for i in range(len(x))], "px", "py",
-                     *[f"u{i}" for i in range(len(u))], *[f"theta_{n}" for n in names],
-                     "solve_time_ms", "fallback"],
-                )
-            x_next = plant.step(action.u)
-            path = plant.path(x, action.u, x_next, rt.path_samples)
-            self._account_path(stats, path, centers, radii)
-            rec.row([k, round(k * plant.dt, 6), *x.tolist(), *pos.tolist(), *u.tolist(),
-                     *[theta[n] for n in names], round(action.solve_time_ms, 4), action.fallback or ""])
-            stats.steps = k + 1
-            x = x_next
-            if self.progress:
-                self.progress(trial, k + 1, rt.max_steps)
-            if rt.realtime:
-                delay = t0 + (k + 1) * plant.dt - time.perf_counter()
-                if delay > 0:
-                    time.sleep(delay)
-        else:
-            pos = plant.position(x)
-            dist = np.linalg.norm(centers - pos, axis=1) if len(radii) else np.zeros(0)
-            self._account_sample(stats, pos, dist, radii)
-            stats.reached_goal = bool(np.linalg.norm(pos - goal) <= env.goal_tolerance)
+                self._event("solver_fallback", trial=t.stats.index, step=k, fallback=action.fallback,
+                            status=action.status)
+            t.faults = 0
+            return action, u
+        except Exception as exc:
+            error = _describe(exc)
+        t.faults += 1
+        u = np.asarray(plant.safe_input(t.x), dtype=float).reshape(plant.input_dim)
+        self._event("controller_fault", trial=t.stats.index, step=k, error=error, fallback="safe_input",
+                    consecutive=t.faults)
+        if t.faults >= MAX_CONTROLLER_FAULTS:
+            self._trial_error(t, k, f"the controller faulted {t.faults} steps in a row; last: {error}")
+        elapsed = (time.perf_counter() - start) * 1e3
+        return Action(u=u, solve_time_ms=elapsed, fallback="controller_fault", status=error), u
+
+    def _trial_error(self, t: _Trial, k: int, error: str) -> None:
+        t.ended_by = "error"
+        t.stats.error = error
+        self.errors.append({"trial": t.stats.index, "step": k, "error": error})
+        self._event("error", trial=t.stats.index, step=k, error=error)
+
+    def _end_trial(self, t: _Trial) -> str | None:
+        trial = t.stats.index
         # Prompts said in the last steps still count: apply them to θ for the next trial.
-        for result in self.worker.take(pending):
-            self._interpreted(result, trial=trial, step=stats.steps)
-        stats.complete = True
-        stats.final_theta = exp.interpreter.theta
-        stats.controller_obstacles = [
-            {"name": o.name, "center": list(o.center), "radius": o.radius, "recognized": o.recognized}
-            for o in controller.obstacles()
-        ]
-        rec.end_trajectory()
-        rec.event("trial_end", **{k: v for k, v in stats.as_dict().items() if k != "prompts"})
+        for result in self.worker.take(t.pending):
+            self._interpreted(result, trial, t.stats.steps)
+        self.record.end_trajectory()
+        self.control._enter("waiting")
+        if t.ended_by == "restart":
+            self.trials.remove(t.stats)
+            self._event("trial_restart", trial=trial, step=t.stats.steps)
+            return t.ended_by
+        t.stats.finish(t.ended_by, t.at_goal, self.exp.interpreter.theta,
+                       obstacle_dicts(self.exp.controller.obstacles()))
+        stats = t.stats.as_dict()
+        self._event("trial_end", **{k: v for k, v in stats.items() if k != "prompts"})
         self._write_summary(complete=False)
-        if self.on_trial:
-            self.on_trial(stats)
+        self._notify(self.listener.on_trial_end, stats)
+        return t.ended_by
 
-    @staticmethod
-    def _account_sample(stats: TrialStats, pos, dist, radii) -> None:
-        stats.positions.append(np.asarray(pos, dtype=float).copy())
-        for name, d, r in zip(stats.obstacles, dist, radii):
-            stats.min_distance[name] = min(stats.min_distance.get(name, np.inf), float(d))
-            if d < r:
-                stats.collided_with.add(name)
-
-    @staticmethod
-    def _account_path(stats: TrialStats, path, centers, radii) -> None:
-        if not len(radii):
+    def _frame(self, t: _Trial, k: int, u: np.ndarray | None, action: Action | None) -> None:
+        if not self.watched:
             return
-        d = np.linalg.norm(path[:, None, :] - centers[None, :, :], axis=2).min(axis=0)
-        for name, di, r in zip(stats.obstacles, d, radii):
-            stats.min_path_distance[name] = min(stats.min_path_distance.get(name, np.inf), float(di))
-            if di < r:
-                stats.collided_with.add(name)
+        plant, now = self.exp.plant, time.perf_counter()
+        plan = None if action is None or action.plan is None else np.asarray(action.plan, float).tolist()
+        frame = StepFrame(
+            trial=t.stats.index, step=k, time=round(k * plant.dt, 6), x=np.asarray(t.x, float).tolist(),
+            position=np.asarray(plant.position(t.x), float).tolist(), heading=plant.heading(t.x),
+            u=None if u is None else u.tolist(), theta=dict(t.theta), plan=plan,
+            obstacles=obstacle_dicts(self.exp.controller.obstacles()),
+            solve_time_ms=0.0 if action is None else float(action.solve_time_ms),
+            fallback=None if action is None else action.fallback,
+            interval_ms=None if t.last_frame is None else (now - t.last_frame) * 1e3,
+        )
+        t.last_frame = now
+        self._notify(self.listener.on_step, frame)
 
-    def _interpreted(self, result: Interpretation, trial: int, step: int | None) -> None:
-        self.record.event("interpretation", trial=trial, step=step, **result.as_dict())
+    # --- interpretations, events, summary --------------------------------------------------------
+
+    def _interpreted(self, result, trial: int, step: int | None, x: np.ndarray | None = None) -> dict:
+        """Record an interpretation (a worker fault becomes 'not understood'); apply its θ to the
+        controller when ``x`` (a trial is running) is given; return θ."""
+        if isinstance(result, WorkerFault):
+            result = self._not_understood(result)
+        self._event("interpretation", trial=trial, step=step, **result.as_dict())
         if result.changed:
             self.theta_history.append(dict(result.theta_after))
+        if x is not None:
+            self.exp.controller.set_theta(result.theta_after, x)
         self.exp.user.tell(result.reply)
+        self._notify(self.listener.on_interpretation, trial, step, result)
+        return dict(result.theta_after)
+
+    def _not_understood(self, fault: WorkerFault) -> Interpretation:
+        theta = self.exp.interpreter.theta
+        return Interpretation(
+            prompt=fault.prompt, intent=None, marker={s.name: 0 for s in self.exp.context.parameters},
+            confidence=0.0, understood=False, theta_before=theta, theta_after=dict(theta),
+            reply=f"Sorry, I could not interpret that ({fault.error}); nothing changed.",
+            error=fault.error,
+        )
+
+    def _event(self, kind: str, **data: Any) -> None:
+        self.record.event(kind, **data)
+        if self.watched:
+            self._notify(self.listener.on_event, kind, data)
+
+    def _notify(self, method: Callable[..., None], *args: Any) -> None:
+        name = method.__name__
+        if name in self._listener_failed:
+            return
+        try:
+            method(*args)
+        except Exception as exc:  # a broken view must not stop the controller
+            self._listener_failed.add(name)
+            self.record.event("listener_error", method=name, error=_describe(exc))
 
     def _write_summary(self, complete: bool) -> dict:
         data = self.summary(complete)
         self.record.summary(data)
+        self._summary_at = time.perf_counter()
         return data
 
     def summary(self, complete: bool = False) -> dict:
@@ -296,4 +657,13 @@ class Runner:
             ],
             "theta_history": self.theta_history,
             "trials": [t.as_dict() for t in self.trials],
+            "errors": self.errors,
         }
+
+
+def _finite(values) -> bool:
+    return bool(np.all(np.isfinite(np.asarray(values, dtype=float))))
+
+
+def _describe(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"

@@ -7,7 +7,7 @@ import time
 import numpy as np
 from pydantic import Field
 
-from chatmpc_core import Action, Controller, ParameterSpec, Params, User, hookimpl
+from chatmpc_core import Action, Controller, Intent, IntentExtractor, ParameterSpec, Params, User, hookimpl
 
 
 class ProportionalParams(Params):
@@ -62,8 +62,52 @@ class Interrupting(User):
 @hookimpl
 def register_controllers(register):
     register("proportional", Proportional)
+    register("faulty", Faulty)
 
 
 @hookimpl
 def register_users(register):
     register("interrupting", Interrupting)
+
+
+class FaultyParams(ProportionalParams):
+    fault: str = "raise"
+    at_steps: list[int] = []
+
+
+class Faulty(Proportional):
+    """The proportional controller, faulting at given steps: it raises, returns NaN or a u of
+    the wrong shape."""
+
+    Params = FaultyParams
+
+    def __init__(self, params, context):
+        super().__init__(params, context)
+        self.step = 0
+
+    def reset(self, x0):
+        super().reset(x0)
+        self.step = 0
+
+    def act(self, x):
+        action = super().act(x)
+        k, self.step = self.step, self.step + 1
+        if k not in self.params.at_steps:
+            return action
+        if self.params.fault == "raise":
+            raise RuntimeError(f"controller broke at step {k}")
+        if self.params.fault == "nan":
+            return Action(u=np.array([np.nan, 0.0]), solve_time_ms=0.01)
+        return Action(u=np.zeros(3), solve_time_ms=0.01)
+
+
+class BadMarker(IntentExtractor):
+    """Understands every prompt as a marker for a parameter nobody has."""
+
+    def extract(self, prompt):
+        return Intent(prompt, "bogus", {"no_such_parameter": 1}, 0.9, True)
+
+
+@hookimpl
+def register_extractors(register):
+    register("bad_marker", BadMarker)

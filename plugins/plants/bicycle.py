@@ -55,6 +55,7 @@ class Bicycle(Plant):
     """The car: the controller commands δ, the PI loop inside holds the speed."""
 
     Params = BicycleParams
+    input_dim = 1
 
     def __init__(self, params: BicycleParams, context) -> None:
         super().__init__(params, context)
@@ -97,6 +98,9 @@ class Bicycle(Plant):
 
     def position(self, x: np.ndarray) -> np.ndarray:
         return np.asarray(x[:2], dtype=float)
+
+    def heading(self, x: np.ndarray) -> float | None:
+        return float(x[2])
 
 
 @hookimpl

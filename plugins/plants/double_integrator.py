@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydantic import Field
 
@@ -22,6 +24,7 @@ class DoubleIntegrator(Plant):
     the straight segment (the base class's ``path``)."""
 
     Params = DoubleIntegratorParams
+    input_dim = 2
 
     def __init__(self, params: DoubleIntegratorParams, context) -> None:
         super().__init__(params, context)
@@ -48,6 +51,11 @@ class DoubleIntegrator(Plant):
 
     def position(self, x: np.ndarray) -> np.ndarray:
         return np.asarray(x[:2], dtype=float)
+
+    def heading(self, x: np.ndarray) -> float | None:
+        """The direction of the velocity; None at rest."""
+        v1, v2 = float(x[2]), float(x[3])
+        return math.atan2(v2, v1) if math.hypot(v1, v2) > 1e-9 else None
 
 
 @hookimpl

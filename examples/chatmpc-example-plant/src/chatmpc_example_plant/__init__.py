@@ -16,6 +16,7 @@ class DragIntegratorParams(Params):
 
 class DragIntegrator(Plant):
     Params = DragIntegratorParams
+    input_dim = 2
 
     def __init__(self, params, context):
         super().__init__(params, context)

@@ -1,0 +1,82 @@
+"""A session: one experiment run into one record folder, figures included.
+
+:func:`run_session` is what ``chatmpc run``, ``chatmpc chat``, a served console and the tests
+call. It writes ``config.yaml`` and ``versions.json`` first, the events and trajectories as the
+run goes, the summary at least every second and at each trial's end, then the figures, and only
+then the summary with ``complete: true``: a run killed at any moment leaves ``complete: false``.
+
+Called on the main thread, it treats SIGTERM like Ctrl-C for its duration (an ``interrupted``
+event, the trajectory flushed, the summary with ``complete: false``), then re-raises the
+``KeyboardInterrupt``. A caller that runs a session on another thread handles signals itself
+and calls :meth:`RunControl.stop` instead.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from pathlib import Path
+from typing import Callable, Iterator
+
+from chatmpc_core.experiment import Experiment
+from chatmpc_core.record import RunRecord
+from chatmpc_core.runtime import RunControl, Runner, RunListener
+
+
+def plugin_distributions(experiment: Experiment) -> dict[str, str]:
+    """``kind:name`` → the distribution that registered it, for ``versions.json``."""
+    config, registry = experiment.config, experiment.registry
+    blocks = {"plant": config.plant, "controller": config.controller, "extractor": config.extractor,
+              "updater": config.updater, "user": config.user}
+    return {f"{kind}:{block.type}": registry.get(kind, block.type).distribution for kind, block in blocks.items()}
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt (main thread only; else a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run_session(
+    experiment: Experiment,
+    out_dir: str | Path,
+    *,
+    control: RunControl | None = None,
+    listener: RunListener | None = None,
+    progress: Callable[[int, int, int], None] | None = None,
+    figures: bool = True,
+) -> dict:
+    """Run ``experiment`` and write its whole record in ``out_dir``; return the summary.
+
+    Figures are drawn when both ``figures`` and the config's ``output.figures`` are true (also
+    after an interruption, for the trials so far). ``listener.on_run_end`` gets the final
+    summary once the record is complete."""
+    out = Path(out_dir)
+    with sigterm_as_interrupt():
+        record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment))
+        runner = Runner(experiment, record, control=control, listener=listener, progress=progress)
+        try:
+            summary = runner.run(final=False)
+        finally:
+            if figures and experiment.config.output.figures and runner.trials:
+                from chatmpc_core.figures import draw_all
+
+                draw_all(out, runner.summary(), runner.trials, experiment.environment,
+                         experiment.config.output.invert_y)
+        record.summary(summary)
+    if listener is not None:
+        with contextlib.suppress(Exception):  # the record is complete; a broken view changes nothing
+            listener.on_run_end(summary)
+    return summary
