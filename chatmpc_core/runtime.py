@@ -10,7 +10,8 @@ takes.
 
 A :class:`RunControl` steers a run from other threads (pause, speed, next or restart trial, stop,
 prompts said now); a :class:`RunListener` watches it (every step's :class:`StepFrame`, every
-interpretation and record event). Every controller output is checked (finite, the plant's
+interpretation and record event); both live in :mod:`chatmpc_core.control` and are importable
+from here. Trial accounting and the trajectory columns are in :mod:`chatmpc_core.trials`. Every controller output is checked (finite, the plant's
 ``input_dim``): a fault applies ``Plant.safe_input`` for that step, is recorded as a
 ``controller_fault`` and counted in the fallbacks; :data:`MAX_CONTROLLER_FAULTS` in a row end the
 trial with an ``error`` event, as does a plant state that is not finite.
@@ -22,12 +23,12 @@ import math
 import queue
 import threading
 import time
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
 
+from chatmpc_core.control import RunControl, RunListener, StepFrame
 from chatmpc_core.experiment import Experiment
 from chatmpc_core.interfaces import Action, Observation
 from chatmpc_core.interpreter import Interpretation
@@ -119,217 +120,6 @@ class InterpreterWorker:
     def close(self) -> None:
         self._inbox.put(None)
         self._thread.join(timeout=5)
-
-
-# --- steering and watching a run from other threads -------------------------------------------
-
-
-class RunControl:
-    """Steers a running :class:`Runner`; every method may be called from any thread.
-
-    ``hold_between_trials``: the runner waits before each trial (still interpreting prompts
-    said meanwhile) until :meth:`start`, :meth:`next_trial` or :meth:`stop`."""
-
-    SPEED_RANGE = (0.25, 4.0)
-
-    def __init__(self, hold_between_trials: bool = False, speed: float = 1.0) -> None:
-        self._cond = threading.Condition()
-        self.hold_between_trials = hold_between_trials
-        self._speed = self._clamp(speed)
-        self._paused = False
-        self._go = False
-        self._request: str | None = None  # "user" (next trial) or "restart", for the trial now
-        self._stop = False
-        self._said: deque[tuple[str, str]] = deque()
-        self._trial = 0
-        self._step = 0
-        self._state = "waiting"
-
-    # what a console, a page or a test calls
-
-    def start(self) -> None:
-        """Let the next trial begin (when holding between trials)."""
-        with self._cond:
-            self._go = True
-            self._cond.notify_all()
-
-    def pause(self) -> None:
-        with self._cond:
-            self._paused = True
-            self._cond.notify_all()
-
-    def resume(self) -> None:
-        with self._cond:
-            self._paused = False
-            self._cond.notify_all()
-
-    def set_speed(self, factor: float) -> float:
-        """Real-time pacing at one step per Δt / factor, factor clamped to 0.25…4; returns it."""
-        with self._cond:
-            self._speed = self._clamp(factor)
-            self._cond.notify_all()
-            return self._speed
-
-    def next_trial(self) -> None:
-        """End the current trial now (``ended_by: "user"``), or start the next when holding."""
-        with self._cond:
-            if self._state in ("running", "paused"):
-                self._request = "user"
-            else:
-                self._go = True
-            self._cond.notify_all()
-
-    def restart_trial(self) -> None:
-        """Abandon the current trial and run the same trial again from x0, θ as it is now."""
-        with self._cond:
-            if self._state in ("running", "paused"):
-                self._request = "restart"
-                self._cond.notify_all()
-
-    def stop(self) -> None:
-        """End the run cleanly after the current step; the record completes."""
-        with self._cond:
-            self._stop = True
-            self._cond.notify_all()
-
-    def say(self, text: str, source: str = "console") -> None:
-        """A prompt said now: submitted at the next control step during a trial (recorded as a
-        ``prompt`` event), interpreted at once between trials."""
-        with self._cond:
-            self._said.append((str(text), str(source)))
-            self._cond.notify_all()
-
-    # status
-
-    @property
-    def paused(self) -> bool:
-        return self._paused
-
-    @property
-    def speed(self) -> float:
-        return self._speed
-
-    @property
-    def trial(self) -> int:
-        return self._trial
-
-    @property
-    def step(self) -> int:
-        return self._step
-
-    @property
-    def state(self) -> str:
-        """'waiting' (before or between trials), 'running', 'paused' or 'finished'."""
-        with self._cond:
-            if self._state == "running" and self._paused:
-                return "paused"
-            return self._state
-
-    @property
-    def stopping(self) -> bool:
-        return self._stop
-
-    # what the runner calls
-
-    @classmethod
-    def _clamp(cls, factor: float) -> float:
-        lo, hi = cls.SPEED_RANGE
-        factor = float(factor)
-        return 1.0 if math.isnan(factor) else min(max(factor, lo), hi)
-
-    def _enter(self, state: str, trial: int | None = None, step: int | None = None) -> None:
-        with self._cond:
-            self._state = state
-            self._trial = self._trial if trial is None else trial
-            self._step = self._step if step is None else step
-            if state == "running":
-                self._request = None
-
-    def _at_step(self, step: int) -> None:
-        self._step = step
-
-    def _take_said(self) -> list[tuple[str, str]]:
-        with self._cond:
-            out = list(self._said)
-            self._said.clear()
-            return out
-
-    def _take_request(self) -> str | None:
-        with self._cond:
-            if self._stop:
-                return "stop"
-            request, self._request = self._request, None
-            return request
-
-    def _wait_paused(self, serve: Callable[[list[tuple[str, str]]], None]) -> bool:
-        """Block while paused (and no request is pending), serving what is said meanwhile;
-        whether it waited."""
-        waited = False
-        with self._cond:
-            while self._paused and not self._stop and self._request is None:
-                said = list(self._said)
-                self._said.clear()
-                if said:
-                    self._cond.release()
-                    try:
-                        serve(said)
-                    finally:
-                        self._cond.acquire()
-                    continue
-                waited = True
-                self._cond.wait(0.25)
-        return waited
-
-    def _hold(self, serve: Callable[[list[tuple[str, str]]], None]) -> bool:
-        """Wait for start/next/stop when holding, serving what is said; False on stop."""
-        with self._cond:
-            while self.hold_between_trials and not self._go and not self._stop:
-                said = list(self._said)
-                self._said.clear()
-                if said:
-                    self._cond.release()
-                    try:
-                        serve(said)
-                    finally:
-                        self._cond.acquire()
-                    continue
-                self._cond.wait(0.25)
-            self._go = False
-            return not self._stop
-
-
-@dataclass
-class StepFrame:
-    """One control step as a live view sees it. The last frame of a trial (the final sample,
-    after which no input is applied) has ``u`` None."""
-
-    trial: int
-    step: int
-    time: float
-    x: list[float]
-    position: list[float]
-    heading: float | None
-    u: list[float] | None
-    theta: dict[str, float]
-    plan: list[list[float]] | None
-    obstacles: list[dict]
-    solve_time_ms: float
-    fallback: str | None
-    interval_ms: float | None
-    """Wall time since the previous step's frame (None for a trial's first)."""
-
-
-class RunListener:
-    """Watches a run; every method is called on the control thread and must not block. A
-    listener that raises is reported once as a ``listener_error`` event and then ignored for
-    that method."""
-
-    def on_trial_start(self, trial: int, theta: dict, x0: list[float]) -> None: ...
-    def on_step(self, frame: StepFrame) -> None: ...
-    def on_interpretation(self, trial: int, step: int | None, result: Interpretation) -> None: ...
-    def on_trial_end(self, stats: dict) -> None: ...
-    def on_run_end(self, summary: dict) -> None: ...
-    def on_event(self, kind: str, data: dict) -> None: ...
 
 
 # --- the run ----------------------------------------------------------------------------------
@@ -429,6 +219,8 @@ class Runner:
         tickets = [self.worker.submit(text) for text, _ in said]
         for result in self.worker.take(tickets):
             self._interpreted(result, trial=trial, step=None)
+        if record and said:
+            self._write_summary(complete=False)
 
     def _episode(self, trial: int, prompts: list[str]) -> str | None:
         """One trial; returns how it ended."""
@@ -458,14 +250,15 @@ class Runner:
                    TrajectorySchema(len(x), exp.plant.input_dim, list(theta)))
         self.trials.append(t.stats)
         self.control._enter("running", trial=trial, step=0)
-        exp.controller.reset(x)
-        exp.controller.set_theta(theta, x)
         self._event("trial_start", trial=trial, theta=theta, x0=x)
         self.record.start_trajectory(trial, t.schema.columns)
         self._notify(self.listener.on_trial_start, trial, dict(theta), np.asarray(x, dtype=float).tolist())
-        t.deadline = time.perf_counter()
         if not _finite(x):
             self._trial_error(t, 0, f"the plant's initial state is not finite: {x.tolist()}")
+            return t
+        exp.controller.reset(x)
+        exp.controller.set_theta(theta, x)
+        t.deadline = time.perf_counter()
         return t
 
     def _heard(self, t: _Trial, k: int) -> list[tuple[str, str | None]]:
@@ -541,6 +334,8 @@ class Runner:
                 raise ValueError(f"u has shape {u.shape}, the plant takes ({plant.input_dim},)")
             if not _finite(u):
                 raise ValueError(f"u is not finite: {u.tolist()}")
+            if not math.isfinite(action.solve_time_ms):
+                action = replace(action, solve_time_ms=(time.perf_counter() - start) * 1e3)
             if action.fallback:
                 self._event("solver_fallback", trial=t.stats.index, step=k, fallback=action.fallback,
                             status=action.status)
@@ -586,7 +381,7 @@ class Runner:
         if not self.watched:
             return
         plant, now = self.exp.plant, time.perf_counter()
-        plan = None if action is None or action.plan is None else np.asarray(action.plan, float).tolist()
+        plan = None if action is None else _plan_points(action.plan)
         frame = StepFrame(
             trial=t.stats.index, step=k, time=round(k * plant.dt, 6), x=np.asarray(t.x, float).tolist(),
             position=np.asarray(plant.position(t.x), float).tolist(), heading=plant.heading(t.x),
@@ -659,6 +454,17 @@ class Runner:
             "trials": [t.as_dict() for t in self.trials],
             "errors": self.errors,
         }
+
+
+def _plan_points(plan) -> list[list[float]] | None:
+    """A controller's predicted positions as [[x, y], ...], or None if it gave none usable."""
+    if plan is None:
+        return None
+    try:
+        points = np.asarray(plan, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return points.tolist() if points.ndim == 2 and points.shape[1] == 2 and _finite(points) else None
 
 
 def _finite(values) -> bool:

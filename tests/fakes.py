@@ -76,8 +76,8 @@ class FaultyParams(ProportionalParams):
 
 
 class Faulty(Proportional):
-    """The proportional controller, faulting at given steps: it raises, returns NaN or a u of
-    the wrong shape."""
+    """The proportional controller, faulting at given steps: it raises, returns NaN, a u of
+    the wrong shape, or a huge u."""
 
     Params = FaultyParams
 
@@ -98,6 +98,8 @@ class Faulty(Proportional):
             raise RuntimeError(f"controller broke at step {k}")
         if self.params.fault == "nan":
             return Action(u=np.array([np.nan, 0.0]), solve_time_ms=0.01)
+        if self.params.fault == "huge":  # finite, but the plant's state overflows in a few steps
+            return Action(u=np.array([1e308, 1e308]), solve_time_ms=0.01)
         return Action(u=np.zeros(3), solve_time_ms=0.01)
 
 
