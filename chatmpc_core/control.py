@@ -144,12 +144,16 @@ class RunControl:
         self._step = step
 
     def _take_said(self) -> list[tuple[str, str]]:
+        if not self._said:  # the loop's fast path: nothing said, no lock taken
+            return []
         with self._cond:
             out = list(self._said)
             self._said.clear()
             return out
 
     def _take_request(self) -> str | None:
+        if self._request is None and not self._stop:
+            return None
         with self._cond:
             if self._stop:
                 return "stop"
@@ -160,6 +164,8 @@ class RunControl:
         """Block while paused (and no request is pending), serving what is said meanwhile;
         whether it waited."""
         waited = False
+        if not self._paused:
+            return waited
         with self._cond:
             while self._paused and not self._stop and self._request is None:
                 said = list(self._said)

@@ -233,12 +233,14 @@ class Runner:
             t.pending = []
             for result in ready:
                 t.theta = self._interpreted(result, trial, k, t.x)
+            pos = self.exp.plant.position(t.x)
+            dist = self.field.distances(pos)
             if k < self.exp.config.runtime.max_steps:
-                self._prompts(t, k, self._heard(t, k))
-            t.at_goal = self._sample(t, k)
+                self._prompts(t, k, self._heard(t, k, pos, dist))
+            t.at_goal = self._sample(t, pos, dist)
             t.ended_by = self._ending(t, k)
             if t.ended_by is None:
-                self._control_step(t, k)
+                self._control_step(t, k, pos)
                 k += 1
         return self._end_trial(t)
 
@@ -261,12 +263,9 @@ class Runner:
         t.deadline = time.perf_counter()
         return t
 
-    def _heard(self, t: _Trial, k: int) -> list[tuple[str, str | None]]:
+    def _heard(self, t: _Trial, k: int, pos: np.ndarray, dist: np.ndarray) -> list[tuple[str, str | None]]:
         """Prompts of the experiment's user at this step, then those said to the control."""
-        plant = self.exp.plant
-        pos = plant.position(t.x)
-        dist = self.field.distances(pos)
-        obs = Observation(t.stats.index, k, k * plant.dt, t.x.copy(), pos,
+        obs = Observation(t.stats.index, k, k * self.exp.plant.dt, t.x.copy(), pos,
                           dict(zip(self.field.names, dist.tolist())))
         return [(p, None) for p in self.exp.user.observe(obs)] + self.control._take_said()
 
@@ -277,10 +276,9 @@ class Runner:
                         prompt=text, source=source or "user")
             t.pending.append(self.worker.submit(text))
 
-    def _sample(self, t: _Trial, k: int) -> bool:
-        """Account the position at step k; whether it is in the goal region."""
-        pos = self.exp.plant.position(t.x)
-        t.stats.sample(pos, self.field.distances(pos))
+    def _sample(self, t: _Trial, pos: np.ndarray, dist: np.ndarray) -> bool:
+        """Account the position at this step; whether it is in the goal region."""
+        t.stats.sample(pos, dist)
         env = self.exp.environment
         return bool(np.linalg.norm(pos - np.asarray(env.goal)) <= env.goal_tolerance)
 
@@ -296,7 +294,7 @@ class Runner:
             self._frame(t, k, None, None)
         return request
 
-    def _control_step(self, t: _Trial, k: int) -> None:
+    def _control_step(self, t: _Trial, k: int, pos: np.ndarray) -> None:
         exp, rt = self.exp, self.exp.config.runtime
         action, u = self._checked_action(t, k)
         t.stats.stepped(action.solve_time_ms, action.fallback)
@@ -304,7 +302,7 @@ class Runner:
             x_next = np.asarray(exp.plant.step(u), dtype=float)
         except Exception as exc:
             return self._trial_error(t, k, f"the plant failed to step: {_describe(exc)}")
-        self.record.row(t.schema.row(k, k * exp.plant.dt, t.x, exp.plant.position(t.x), u, t.theta,
+        self.record.row(t.schema.row(k, k * exp.plant.dt, t.x, pos, u, t.theta,
                                      action.solve_time_ms, action.fallback))
         self._frame(t, k, u, action)
         if not _finite(x_next):
@@ -468,7 +466,7 @@ def _plan_points(plan) -> list[list[float]] | None:
 
 
 def _finite(values) -> bool:
-    return bool(np.all(np.isfinite(np.asarray(values, dtype=float))))
+    return bool(np.isfinite(np.asarray(values, dtype=float)).all())
 
 
 def _describe(exc: BaseException) -> str:
