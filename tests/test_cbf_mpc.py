@@ -262,8 +262,8 @@ def test_direct_path_that_disagrees_with_cvxpy_is_not_used(monkeypatch):
     assert ctrl.act(x).fallback is None
 
 
-def run_with_retune(env, when, theta):
-    plant, ctrl = make(env)
+def run_with_retune(env, when, theta, **params):
+    plant, ctrl = make(env, **params)
     x = plant.reset()
     ctrl.reset(x)
     states, actions = [x], []
@@ -285,10 +285,11 @@ def test_lowering_theta_mid_run_relinearises_and_moves_away():
     assert np.linalg.norm(positions[-1]) < 0.1
 
 
-def test_lowering_theta_too_late_falls_back_to_the_old_plan_and_stays_safe():
-    positions, actions, _ = run_with_retune("A", 8, {"vase": 0.2})
+@pytest.mark.parametrize("rescue, used", [(False, "shifted_plan"), (True, "soft_barrier")])
+def test_lowering_theta_too_late_falls_back_and_stays_safe(rescue, used):
+    positions, actions, _ = run_with_retune("A", 8, {"vase": 0.2}, rescue=rescue)
     fallbacks = [a.fallback for a in actions]
-    assert "shifted_plan" in fallbacks and "safe_stop" not in fallbacks
+    assert used in fallbacks and "safe_stop" not in fallbacks
     for name in ("vase", "toy"):
         assert segment_distance(positions, np.asarray(ENVS["A"][name])) >= RADIUS
     assert np.linalg.norm(positions[-1]) < 0.1
@@ -337,7 +338,7 @@ def break_solver(ctrl, monkeypatch, how):
     [("cvxpy", "cvxpy raises"), ("clarabel", "clarabel raises"), ("clarabel", "clarabel status")],
 )
 def test_solver_failure_uses_shifted_plan_then_safe_stop(backend, how, monkeypatch):
-    plant, ctrl = make(backend=backend)
+    plant, ctrl = make(backend=backend, rescue=False)
     x = plant.reset()
     ctrl.reset(x)
     for _ in range(10):
@@ -363,7 +364,7 @@ def test_solver_failure_uses_shifted_plan_then_safe_stop(backend, how, monkeypat
 
 
 def test_failure_right_after_reset_is_a_safe_stop(monkeypatch):
-    plant, ctrl = make()
+    plant, ctrl = make(rescue=False)
     x = plant.reset()
     ctrl.reset(x)
     break_solver(ctrl, monkeypatch, "clarabel raises")
@@ -374,7 +375,7 @@ def test_failure_right_after_reset_is_a_safe_stop(monkeypatch):
 
 
 def test_infeasible_state_is_reported_and_falls_back():
-    plant, ctrl = make(theta0=0.01)
+    plant, ctrl = make(theta0=0.01, rescue=False)
     x = plant.reset()
     ctrl.reset(x)
     ctrl.act(x)
@@ -387,3 +388,72 @@ def test_infeasible_state_is_reported_and_falls_back():
     action = ctrl.act(rushing)
     assert action.fallback == "safe_stop"
     np.testing.assert_allclose(action.u, [0.0, -1.0])
+
+
+# --- rescue: a way out beyond the horizon -------------------------------------------------------
+
+
+def drive(env, theta, steps=120, **params):
+    """Closed loop from the environment's start with θ fixed; positions and actions."""
+    plant, ctrl = make(env, theta0=theta, **params)
+    x = plant.reset()
+    ctrl.reset(x)
+    positions, actions = [x[:2]], []
+    for _ in range(steps):
+        actions.append(ctrl.act(x))
+        x = plant.step(actions[-1].u)
+        positions.append(x[:2])
+    return np.array(positions), actions
+
+
+def test_short_horizon_enters_the_toy_bare_and_stays_out_with_rescue():
+    # Environment B, trial 3 of the paper's session (θ_vase 0.2, θ_toy 0.8) with horizon 6: the
+    # plan is safe for 6 steps but ends too fast to swerve round the toy.
+    theta = {"vase": 0.2, "toy": 0.8}
+    bare, bare_actions = drive("B", theta, horizon=6, rescue=False)
+    assert segment_distance(bare, np.asarray(ENVS["B"]["toy"])) < RADIUS - 0.05
+    assert any(a.fallback for a in bare_actions)
+    safe, actions = drive("B", theta, horizon=6)
+    for name in ("vase", "toy"):
+        assert segment_distance(safe, np.asarray(ENVS["B"][name])) >= RADIUS
+    assert "soft_barrier" in [a.fallback for a in actions]
+    assert np.linalg.norm(safe[-1]) < 0.1
+
+
+def test_rescue_changes_nothing_where_plans_can_stop():
+    theta = {"vase": 0.4, "toy": 0.4}
+    bare, _ = drive("A", theta, steps=60, horizon=8, rescue=False)
+    checked, actions = drive("A", theta, steps=60, horizon=8)
+    assert all(a.fallback is None for a in actions)
+    np.testing.assert_allclose(checked, bare, atol=1e-9)
+
+
+def test_solver_failure_with_rescue_uses_an_entry_free_slack_plan(monkeypatch):
+    plant, ctrl = make()
+    x = plant.reset()
+    ctrl.reset(x)
+    for _ in range(10):
+        x = plant.step(ctrl.act(x).u)
+    break_solver(ctrl, monkeypatch, "clarabel raises")
+    positions = [x[:2]]
+    for _ in range(60):
+        action = ctrl.act(x)
+        assert action.fallback == "soft_barrier"
+        assert "solver_error" in action.status
+        x = plant.step(action.u)
+        positions.append(x[:2])
+    for name in ("vase", "toy"):
+        assert segment_distance(np.array(positions), np.asarray(ENVS["A"][name])) >= RADIUS
+    assert ctrl.rescues >= 60
+
+
+def test_rushing_at_an_obstacle_rescue_minimises_the_entry():
+    plant, ctrl = make(theta0=0.01)
+    rushing = np.array([-1.0, -3.8, 0.0, 3.0])
+    ctrl.reset(rushing)
+    action = ctrl.act(rushing)
+    # Entry cannot be avoided: p(k+1) is already fixed inside the vase's margin; the slack QP's
+    # plan brakes as hard as allowed (u_y = -1) instead of failing.
+    assert action.fallback == "soft_barrier"
+    assert "enters by" in action.status
+    assert action.u[1] == pytest.approx(-1.0, abs=1e-6)

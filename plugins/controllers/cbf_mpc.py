@@ -36,20 +36,52 @@ persistent ``clarabel.DefaultSolver`` in place and solves it; that map is checke
 cvxpy's own problem data when it is built, and ``backend="cvxpy"`` (or any mismatch) uses
 ``problem.solve`` instead.
 
+Why a check beyond the horizon. The barrier condition binds only over the horizon: with a short
+horizon the robot may speed towards an obstacle along a plan that is safe for H steps and end in
+a state from which no input keeps it out (bounded inputs cannot brake or swerve in time; with
+``horizon: 6`` in environment B the bare controller ends 0.16 m inside the toy). With ``rescue``
+(the default) every solved plan is therefore checked for a way out after it, on the model:
+
+* if following the plan and then braking keeps every predicted position (``rescue_horizon``
+  steps) outside every obstacle, the plan is applied as it is (the common case; nothing changes
+  then, and the paper's runs are the same);
+* else, if the slack QP below finds an entry-free plan from the state the plan's first input
+  leads to, that first input is still safe to take and the plan is applied;
+* else the slack QP's plan from the current state is applied (fallback ``"soft_barrier"``,
+  status "optimal; cannot stop in time") when it enters no obstacle.
+
+The slack QP ("rescue") has the same model, input bounds and barrier over ``rescue_horizon``
+steps, with both barrier conditions soft and exact L1 penalties in two tiers: the decay rate
+h_{i+1} ≥ (1 - θ) h_i - σ_i (1e3 per unit) and staying out h_{i+1} ≥ -ρ, ρ the deepest entry into each obstacle (1e6 per unit). It is
+always feasible; it is linearised first about the plan it starts from followed by braking and then
+about its own plan, up to four rounds (each round keeps or lowers the entry, as a plan is
+feasible for the QP linearised about itself). When every ρ is zero its plan keeps every
+predicted position outside every disc of radius R + margin (the tangents under-estimate h).
+
 Fallback. ``act`` never raises on a solver failure (a status other than optimal /
 optimal_inaccurate, an exception from the solver, or a non-finite solution) of both the solve
-and its retry. Then:
+and its retry. Then, in this order:
 
-1. ``"shifted_plan"``: while the last successful plan still has inputs left, apply its next
+1. ``"soft_barrier"``: the slack QP's plan, when it enters no obstacle.
+2. ``"shifted_plan"``: while the last successful plan still has inputs left, apply its next
    input. Its predicted positions were all strictly safe, so this keeps the robot out of the
    obstacles as long as the model is exact.
-2. ``"safe_stop"``: otherwise brake: the input that brings the velocity states closest to zero
+3. ``"soft_barrier"`` again, when the slack QP could be solved but every plan enters: its plan
+   enters least (status "... (rescue plan enters by ρ)").
+4. ``"safe_stop"``: otherwise brake: the input that brings the velocity states closest to zero
    in one step (u = -v/Δt for the double integrator), clipped to ±input_bound. Braking from
    high speed may take several steps; it is a last resort, not a safety guarantee.
 
+What is guaranteed, for an exact model: every applied input either comes from a plan whose
+predicted positions satisfy the barrier (h ≥ 0 with the margin) or, with ``rescue``, from a state
+the check found a way out of. An entry can only follow a state from which the slack QP finds no
+entry-free plan over ``rescue_horizon`` steps; ``benchmarks/cbf_safety.py`` counts entries over
+horizons 2–20 in both environments, with and without rescue.
+
 For the double integrator the position reacts to u(k) only one step later, so h(x(k+1)) is
 fixed by x(k): lowering θ while rushing at an obstacle can make the QP truly infeasible, and
-the robot then follows the plan made under the old θ, which is safe, until it is feasible again.
+the robot then follows the slack QP's plan, or the plan made under the old θ, which is safe,
+until it is feasible again.
 
 ``Action.status`` carries the solver's status in cvxpy's words ("optimal", "infeasible",
 "solver_error", ...).
@@ -81,6 +113,15 @@ _CLARABEL_STATUS = {
 # Settings that differ from Clarabel's defaults: a controller must not print every step, and a
 # QP of a few hundred variables solves faster on one thread than it spends starting more.
 _DEFAULT_SOLVER_OPTIONS = {"verbose": False, "max_threads": 1}
+# The rescue QP's exact penalties (per m² of barrier value): a decay-rate violation is tolerated
+# before any entry; both dominate the goal-tracking cost near an obstacle.
+_DECAY_PENALTY = 1e3
+_ENTRY_PENALTY = 1e6
+# A rescue plan is accepted as keeping the obstacles out when its largest entry slack is below
+# this (m², the solver's tolerance on a barrier of order R²).
+_ENTRY_TOLERANCE = 1e-7
+# Rounds of re-linearisation of the rescue QP about its own plan.
+_RESCUE_ITERATIONS = 4
 
 
 class CbfMpcParams(Params):
@@ -122,6 +163,22 @@ class CbfMpcParams(Params):
     solver_options: dict[str, Any] = Field(
         default_factory=dict,
         description="Clarabel settings (e.g. max_iter, tol_gap_abs), passed to the solver as is.",
+    )
+    rescue: bool = Field(
+        True,
+        description=(
+            "Check every plan for a way out after it and solve the slack QP when the barrier QP "
+            "is infeasible (see the module's 'Fallback'); false: the bare controller."
+        ),
+    )
+    rescue_horizon: int = Field(
+        20,
+        ge=1,
+        le=200,
+        description=(
+            "Horizon (steps) of the slack QP solved when the barrier QP is infeasible; longer "
+            "than the controller's own so that it sees far enough to brake or swerve."
+        ),
     )
     backend: Literal["clarabel", "cvxpy"] = Field(
         "clarabel",
@@ -278,6 +335,108 @@ class _Problem:
             return status, None, None
         E = np.reshape(self.z.value, (self.nx, self.H), order="F") + self.goal_state[:, None]
         return status, np.array(self.U.value), E
+
+
+class _Rescue:
+    """The barrier QP with slack, solved when the hard QP is infeasible (see "Fallback").
+
+    Same model, input bounds and barrier as ``_Problem`` but over ``rescue_horizon`` steps (it
+    must see far enough to brake or swerve), with the two barrier conditions soft, exact (L1)
+    penalties in two tiers:
+
+        h_{i+1} ≥ (1 - θ) h_i - σ_i      (the decay rate; penalty ``_DECAY_PENALTY`` per unit)
+        h_{i+1} ≥ -ρ                     (staying out, ρ the deepest entry per obstacle;
+                                          penalty ``_ENTRY_PENALTY`` per unit)
+        σ, ρ ≥ 0
+
+    and the goal tracked with the stage weights only, so that the penalties dominate. It is
+    always feasible; when every ρ is zero the plan keeps every predicted position outside
+    every obstacle (the tangents under-estimate h).
+    """
+
+    def __init__(self, A, B, goal_state, centers, radii, params: CbfMpcParams) -> None:
+        import cvxpy as cp
+
+        nx, nu = B.shape
+        n, H = len(radii), params.rescue_horizon
+        self.A, self.B, self.H, self.n = A, B, H, n
+        self.goal_state, self.centers, self.radii = goal_state, centers, radii
+        self.bound = params.input_bound
+        self.e0 = cp.Parameter(nx, name="e0")
+        self.theta = cp.Parameter(n, name="theta")
+        self.gx = cp.Parameter((n, H), name="gx")
+        self.gy = cp.Parameter((n, H), name="gy")
+        self.bconst = cp.Parameter((n, H), name="bconst")
+        self.h0 = cp.Parameter(n, name="h0")
+        self.z = cp.Variable((nx, H), name="e")
+        self.U = cp.Variable((nu, H), name="u")
+        drift = ((A - np.eye(nx)) @ goal_state).reshape(nx, 1)
+        E_prev = cp.hstack([cp.reshape(self.e0, (nx, 1), order="F"), self.z[:, :-1]])
+        constraints = [
+            self.z == A @ E_prev + B @ self.U + drift, self.U <= self.bound, self.U >= -self.bound,
+        ]
+        # The deepest entry into each obstacle over the plan: a sum over steps would favour
+        # pushing through an obstacle quickly over braking.
+        self.entry = cp.Variable(n, nonneg=True, name="entry")
+        decay = cp.Variable((n, H), nonneg=True, name="decay")
+        h = cp.Variable((n, H + 1), name="h")
+        spread = np.ones((n, 1))
+        keep = cp.reshape(1 - self.theta, (n, 1), order="F") @ np.ones((1, H))
+        constraints += [
+            h[:, 0] == self.h0,
+            h[:, 1:]
+            == cp.multiply(self.gx, spread @ self.z[0:1, :])
+            + cp.multiply(self.gy, spread @ self.z[1:2, :])
+            + self.bconst,
+            h[:, 1:] >= cp.multiply(keep, h[:, :-1]) - decay,
+            h[:, 1:] >= -cp.reshape(self.entry, (n, 1), order="F") @ np.ones((1, H)),
+        ]
+        objective = (
+            params.stage_state_weight * cp.sum_squares(self.z)
+            + params.stage_input_weight * cp.sum_squares(self.U)
+            + _DECAY_PENALTY * cp.sum(decay)
+            + _ENTRY_PENALTY * cp.sum(self.entry)
+        )
+        self.problem = cp.Problem(cp.Minimize(objective), constraints)
+        self.solver_options = {**_DEFAULT_SOLVER_OPTIONS, **params.solver_options}
+        # Velocity states are those after the position; braking drives them to zero.
+        self._brake = np.linalg.pinv(B[2:]) if nx > 2 else np.zeros((nu, 0))
+
+    def rollout(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Positions (H, 2) of x(1..H) under ``inputs`` (then braking once they run out)."""
+        out = np.empty((self.H, 2))
+        for i in range(self.H):
+            if i < len(inputs):
+                u = inputs[i]
+            else:
+                u = np.clip(-self._brake @ (self.A[2:] @ x), -self.bound, self.bound)
+            x = self.A @ x + self.B @ u
+            out[i] = x[:2]
+        return out
+
+    def solve(self, x: np.ndarray, theta: np.ndarray, reference: np.ndarray):
+        """(U (nu, H), predicted states (nx, H), largest entry) linearised about ``reference``
+        (H, 2), or None when the solver fails."""
+        import cvxpy as cp
+
+        e0 = x - self.goal_state
+        c, r2 = self.centers, self.radii**2
+        self.e0.value = e0
+        self.theta.value = np.asarray(theta, dtype=float)
+        ref = reference - self.goal_state[:2]
+        rc = c - self.goal_state[:2]
+        self.gx.value = 2.0 * (ref[None, :, 0] - rc[:, 0:1])
+        self.gy.value = 2.0 * (ref[None, :, 1] - rc[:, 1:2])
+        self.bconst.value = (rc**2).sum(axis=1)[:, None] - (ref**2).sum(axis=1)[None, :] - r2[:, None]
+        self.h0.value = ((x[:2] - c) ** 2).sum(axis=1) - r2
+        self.problem.solve(solver=cp.CLARABEL, **self.solver_options)
+        if self.problem.status not in _SUCCESS or self.U.value is None:
+            return None
+        U = np.array(self.U.value)
+        E = np.array(self.z.value) + self.goal_state[:, None]
+        if not (np.all(np.isfinite(U)) and np.all(np.isfinite(E))):
+            return None
+        return U, E, float(np.max(self.entry.value, initial=0.0))
 
 
 class _DirectClarabel:
@@ -510,6 +669,9 @@ class CbfMpc(Controller):
         # Velocity states are those after the position; braking drives them to zero.
         self._brake = np.linalg.pinv(B[2:]) if nx > 2 else np.zeros((B.shape[1], 0))
         self._qp: _Problem | None = None
+        self._rescue_qp: _Rescue | None = None
+        # Steps whose input came from the slack QP ("soft_barrier").
+        self.rescues = 0
         self.compile_count = 0
         # Solves retried with tangents at the current position after the shifted plan's failed.
         self.relinearisations = 0
@@ -567,16 +729,39 @@ class CbfMpc(Controller):
             self.relinearisations += 1
 
         if U is not None:
-            plan_p = np.vstack([x[:2], E[:2].T])
-            self._plan_u, self._plan_p, self._since_plan = U.T.copy(), plan_p, 0
-            u = np.clip(U[:, 0], -self.params.input_bound, self.params.input_bound)
-            return Action(u, self._ms(start), None, status, plan_p.copy())
+            if not self.params.rescue or self._can_stop(x, U.T):
+                return self._adopt(U, E, x, start, None, status)
+            # Braking after the plan would not do: is there still a way out from where its
+            # first input leads? Then that input is safe to take.
+            after = self.A @ x + self.B @ U[:, 0]
+            onward = self._rescue(after, U[:, 1:].T)
+            if onward is not None and onward[2] <= _ENTRY_TOLERANCE:
+                return self._adopt(U, E, x, start, None, status)
+            # The plan is safe over its horizon but ends too fast to stop or swerve afterwards.
+            rescue = self._rescue(x, U.T)
+            if rescue is not None and rescue[2] <= _ENTRY_TOLERANCE:
+                return self._adopt(
+                    rescue[0], rescue[1], x, start, "soft_barrier", f"{status}; cannot stop in time"
+                )
+            return self._adopt(U, E, x, start, None, status)
+
+        rest = self._plan_u[shift:] if self._plan_u is not None else None
+        rescue = self._rescue(x, rest) if self.params.rescue else None
+        if rescue is not None and rescue[2] <= _ENTRY_TOLERANCE:
+            return self._adopt(rescue[0], rescue[1], x, start, "soft_barrier", status)
 
         if self._plan_u is not None and shift < len(self._plan_u):
             self._since_plan = shift
             u = self._plan_u[shift].copy()
-            plan = self._plan_p[np.minimum(np.arange(shift, shift + qp.H + 1), qp.H)]
+            plan = self._plan_p[np.minimum(np.arange(shift, shift + qp.H + 1), len(self._plan_p) - 1)]
             return Action(u, self._ms(start), "shifted_plan", status, plan)
+
+        if rescue is not None:
+            # No plan keeps the obstacles out any more: the rescue plan enters least.
+            return self._adopt(
+                rescue[0], rescue[1], x, start, "soft_barrier",
+                f"{status} (rescue plan enters by {rescue[2]:.3g})",
+            )
 
         self._forget_plan()
         bound = self.params.input_bound
@@ -584,6 +769,59 @@ class CbfMpc(Controller):
         return Action(u, self._ms(start), "safe_stop", status, None)
 
     # --- internals ----------------------------------------------------------------------------
+
+    def _adopt(self, U, E, x, start, fallback, status) -> Action:
+        """Follow a freshly solved plan: keep it for the shifted-plan fallback, apply u_0."""
+        plan_p = np.vstack([x[:2], E[:2].T])
+        self._plan_u, self._plan_p, self._since_plan = U.T.copy(), plan_p, 0
+        u = np.clip(U[:, 0], -self.params.input_bound, self.params.input_bound)
+        return Action(u, self._ms(start), fallback, status, plan_p.copy())
+
+    def _rescue_problem(self) -> _Rescue:
+        if self._rescue_qp is None:
+            qp = self._qp
+            self._rescue_qp = _Rescue(
+                self.A, self.B, self.goal_state, qp.centers, qp.radii, self.params
+            )
+        return self._rescue_qp
+
+    def _can_stop(self, x: np.ndarray, inputs: np.ndarray) -> bool:
+        """Whether following ``inputs`` from x and then braking keeps every position outside
+        every obstacle (with its margin) for ``rescue_horizon`` steps, on the exact model."""
+        if not self._obstacles:
+            return True
+        rescue = self._rescue_problem()
+        p = rescue.rollout(x, inputs)
+        d2 = ((p[:, None, :] - rescue.centers[None, :, :]) ** 2).sum(axis=2)
+        return bool(np.all(d2 >= rescue.radii[None, :] ** 2))
+
+    def _rescue(self, x: np.ndarray, inputs: np.ndarray | None):
+        """(U, E, largest entry) of the slack QP, or None when it cannot be solved.
+
+        Sequential convex programming: linearised first about where the robot goes if it
+        follows the rest of its last plan and then brakes, then about its own last plan, up to
+        ``_RESCUE_ITERATIONS`` times. A plan is feasible for the QP linearised about itself with
+        no more slack (the tangent at p̄ equals h(p̄)), so every round keeps or lowers the entry;
+        it stops once no obstacle is entered.
+        """
+        rescue = self._rescue_problem()
+        reference = rescue.rollout(x, np.zeros((0, self.B.shape[1])) if inputs is None else inputs)
+        best = None
+        for _ in range(_RESCUE_ITERATIONS):
+            try:
+                found = rescue.solve(x, self._theta, reference)
+            except Exception:  # noqa: BLE001 - the loop must go on whatever the solver does
+                found = None
+            if found is None:
+                break
+            if best is None or found[2] < best[2]:
+                best = found
+            if found[2] <= _ENTRY_TOLERANCE:
+                break
+            reference = found[1][:2].T
+        if best is not None:
+            self.rescues += 1
+        return best
 
     @staticmethod
     def _solve(qp: _Problem, x: np.ndarray, reference: np.ndarray | None):
@@ -612,8 +850,8 @@ class CbfMpc(Controller):
         """p̄ for predicted steps 1..H: the plan computed ``shift`` steps ago, moved on."""
         if self._plan_p is None:
             return None
-        H = len(self._plan_p) - 1
-        return self._plan_p[np.minimum(np.arange(1, H + 1) + shift, H)]
+        last = len(self._plan_p) - 1
+        return self._plan_p[np.minimum(np.arange(1, self.params.horizon + 1) + shift, last)]
 
     @staticmethod
     def _ms(start: float) -> float:
