@@ -24,11 +24,12 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = {"A": ROOT / "configs/navigation_env_a_regex.yaml", "B": ROOT / "configs/navigation_env_b_regex.yaml"}
 
 
-def run_one(config: Path, horizon: int, rescue: bool, out: Path) -> dict:
+def run_one(config: Path, horizon: int, rescue: bool, out: Path, theta0: float | None) -> dict:
+    extra = ["--set", f"controller.theta0={theta0}", "--set", "user.prompts=[]"] if theta0 else []
     cmd = [
         sys.executable, "-m", "chatmpc_core.cli", "run", str(config), "-q", "--out", str(out),
         "--set", f"controller.horizon={horizon}", "--set", f"controller.rescue={str(rescue).lower()}",
-        "--set", "output.figures=false",
+        "--set", "output.figures=false", *extra,
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     done = subprocess.run(cmd, capture_output=True, text=True, env=env)
@@ -54,23 +55,29 @@ def run_one(config: Path, horizon: int, rescue: bool, out: Path) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--horizons", type=int, nargs="+", default=list(range(2, 21)))
+    parser.add_argument(
+        "--theta0", type=float, nargs="*", default=[],
+        help="Also run with θ0 = this for every obstacle and no prompts (e.g. 1.0, the bound).",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for env, config in CONFIGS.items():
-            for horizon in args.horizons:
-                for rescue in (True, False):
-                    out = Path(tmp) / f"{env}-{horizon}-{rescue}"
-                    rows.append({"env": env, "horizon": horizon, "rescue": rescue,
-                                 **run_one(config, horizon, rescue, out)})
-                    if not args.json:
-                        r = rows[-1]
-                        print(f"env {env} H={horizon:2d} rescue={'on ' if rescue else 'off'}: "
-                              f"entered {r.get('entered', '?')}/{r.get('trials', '?')} trials, "
-                              f"deepest {r.get('deepest_entry_m', '?')} m, goal "
-                              f"{r.get('reached_goal', '?')}, fallbacks {r.get('fallbacks', r.get('error'))}",
-                              flush=True)
+        for theta0 in (None, *args.theta0):
+            for env, config in CONFIGS.items():
+                for horizon in args.horizons:
+                    for rescue in (True, False):
+                        out = Path(tmp) / f"{env}-{horizon}-{rescue}-{theta0}"
+                        rows.append({"env": env, "horizon": horizon, "rescue": rescue, "theta0": theta0,
+                                     **run_one(config, horizon, rescue, out, theta0)})
+                        if not args.json:
+                            r = rows[-1]
+                            setting = "paper prompts" if theta0 is None else f"θ0={theta0}"
+                            print(f"{setting} env {env} H={horizon:2d} rescue={'on ' if rescue else 'off'}: "
+                                  f"entered {r.get('entered', '?')}/{r.get('trials', '?')} trials, "
+                                  f"deepest {r.get('deepest_entry_m', '?')} m, goal "
+                                  f"{r.get('reached_goal', '?')}, fallbacks {r.get('fallbacks', r.get('error'))}",
+                                  flush=True)
     if args.json:
         print(json.dumps(rows, indent=1))
         return
