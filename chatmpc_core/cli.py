@@ -232,6 +232,42 @@ def chat(
 
 @app.command()
 @guarded
+def serve(
+    config: Path = typer.Argument(..., help="Experiment YAML file; sibling configs in its folder can be switched to."),
+    host: str = typer.Option("127.0.0.1", "--host", help="Address to bind; any but loopback requires a token."),
+    port: int = typer.Option(8765, "--port", min=0, max=65535, help="TCP port."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Record folder (default runs/NAME-TIME); a switch adds -2, -3..."),
+    overrides: Optional[List[str]] = SetOption,
+    token: Optional[str] = typer.Option(None, "--token", help="Access token (default: generated when not on loopback)."),
+    open_browser: bool = typer.Option(False, "--open", help="Open the page in the default browser."),
+):
+    """Run the experiment in real time and serve the live console (a page) on it."""
+    from chatmpc_core.errors import ConfigError
+
+    try:
+        from chatmpc_core import serve as served_mod
+        import fastapi, uvicorn, websockets  # noqa: F401
+    except ImportError as exc:
+        raise ConfigError(f"chatmpc serve needs the web extra ({exc.name} is missing): pip install 'chatmpc[web]'") from None
+    if token is not None and len(token) < 8:
+        raise ConfigError("--token: use at least 8 characters")
+    served = served_mod.build(config, host=host, port=port, out=out, overrides=overrides, token=token)
+    typer.echo(f"{served.manager.hub.scene.get('name')}: live console on {served.url}")
+    typer.echo(f"record: {served.records[-1]} (Ctrl-C ends the session and completes the record)")
+    if open_browser:
+        import webbrowser
+
+        webbrowser.open(served.url)
+    try:
+        served.server.run()
+    finally:
+        served.manager.stop()
+        for path in served.records:
+            typer.echo(f"record: {path}")
+
+
+@app.command()
+@guarded
 def sweep(
     config: Path = typer.Argument(..., help="Sweep YAML file."),
     out: Optional[Path] = typer.Option(

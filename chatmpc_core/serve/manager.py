@@ -1,0 +1,173 @@
+"""One served session at a time: an experiment run in real time on its own thread.
+
+Switching configs stops the current run (its record is completed, figures included) and starts
+a new one in a new record folder; the page's clients are told to reload their state.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from chatmpc_core.errors import ConfigError
+from chatmpc_core.serve.hub import Hub
+
+DEFAULT_TRIALS = 100
+
+
+def sibling_configs(config: Path) -> list[dict]:
+    """Experiment configs in the same folder as ``config`` (base files left out)."""
+    out = []
+    for path in sorted(config.parent.glob("*.yaml")):
+        if path.stem.endswith("_base"):
+            continue
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except (OSError, yaml.YAMLError):
+            continue
+        if isinstance(data, dict) and "name" in data and ("extends" in data or "plant" in data):
+            out.append({"id": path.stem, "name": str(data["name"])})
+    if not any(c["id"] == config.stem for c in out):
+        out.insert(0, {"id": config.stem, "name": config.stem})
+    return out
+
+
+def example_sentences(exp) -> list[str]:
+    """The first example sentence of each intent in the extractor's intents file."""
+    from chatmpc_core.intents import load_intents
+
+    path = getattr(getattr(exp.extractor, "params", None), "intents", None)
+    if path is None:
+        return []
+    try:
+        intents = load_intents(exp.context.resolve(path))
+    except (ConfigError, OSError):
+        return []
+    return [i.examples[0] for i in intents if i.examples]
+
+
+def scene_of(exp, config: Path) -> dict:
+    env = exp.environment
+    cfg = exp.config
+    x0 = exp.plant.reset()
+    start = [float(v) for v in exp.plant.position(x0)]
+    return {
+        "name": cfg.name,
+        "config": config.stem,
+        "dt": float(exp.plant.dt),
+        "max_steps": cfg.runtime.max_steps,
+        "trials": cfg.runtime.trials,
+        "invert_y": bool(cfg.output.invert_y),
+        "goal": [float(v) for v in env.goal],
+        "goal_tolerance": float(env.goal_tolerance),
+        "start": start,
+        "obstacles": [
+            {"name": o.name, "center": [float(c) for c in o.center], "radius": float(o.radius),
+             "recognized": bool(o.recognized)}
+            for o in env.obstacles
+        ],
+        "parameters": [
+            {"name": s.name, "initial": s.initial,
+             "lower": s.lower if s.lower is not None and abs(s.lower) < 1e300 else None,
+             "upper": s.upper if s.upper is not None and abs(s.upper) < 1e300 else None}
+            for s in exp.context.parameters
+        ],
+        "plant": cfg.plant.type,
+        "controller": cfg.controller.type,
+        "extractor": cfg.extractor.type,
+    }
+
+
+class SessionManager:
+    """Loads a config, runs it with ``run_session`` on a thread, stops it, switches it."""
+
+    def __init__(self, config: Path, overrides: list[str], out: Path | None, hub: Hub,
+                 load=None) -> None:
+        self.config = Path(config)
+        self.folder = self.config.parent
+        self.overrides = list(overrides)
+        self.out = Path(out) if out else None
+        self.hub = hub
+        self._load = load
+        self.control = None
+        self.thread: threading.Thread | None = None
+        self.error: BaseException | None = None
+        self.records: list[Path] = []
+        self._lock = threading.Lock()
+        self.configs = sibling_configs(self.config)
+
+    def _sets(self) -> list[str]:
+        sets = list(self.overrides)
+        if not any(s.startswith("runtime.realtime=") for s in sets):
+            sets.append("runtime.realtime=true")
+        if not any(s.startswith("runtime.trials=") for s in sets):
+            sets.append(f"runtime.trials={DEFAULT_TRIALS}")
+        return sets
+
+    def _out_dir(self, name: str) -> Path:
+        if self.out is not None:
+            return self.out if not self.records else self.out.with_name(f"{self.out.name}-{len(self.records) + 1}")
+        return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+    def start(self, config: Path | None = None) -> Path:
+        """Load ``config`` (default: the current one) and start its run, held before trial 1."""
+        from chatmpc_core.experiment import load_experiment
+        from chatmpc_core.session import RunControl, run_session
+
+        with self._lock:
+            config = Path(config) if config else self.config
+            load = self._load or (lambda p, s: load_experiment(p, s, user_type="scripted"))
+            exp = load(config, self._sets())
+            self.config = config
+            out = self._out_dir(exp.config.name)
+            while out.exists() and any(out.iterdir()) and out in self.records:
+                out = out.with_name(out.name + "-new")
+            self.records.append(out)
+            control = RunControl()
+            control.hold_between_trials = True
+            examples = example_sentences(exp)
+            scene = {**scene_of(exp, config), "examples": examples}
+            self.hub.reset(scene, str(out), exp.interpreter.theta, examples)
+            self.control = control
+
+            def target():
+                try:
+                    run_session(exp, out, control=control, listener=self.hub, figures=True)
+                except BaseException as exc:  # reported on the page; the server keeps serving
+                    self.error = exc
+                    self.hub.set_state("failed", message=f"{type(exc).__name__}: {exc}")
+
+            self.thread = threading.Thread(target=target, name="chatmpc-session", daemon=True)
+            self.thread.start()
+            return out
+
+    def stop(self, timeout: float = 120.0) -> None:
+        """Stop the run and wait until its record is complete."""
+        with self._lock:
+            if self.control is not None:
+                self.control.stop()
+            if self.thread is not None:
+                self.thread.join(timeout)
+
+    def switch(self, config_id: str) -> Path:
+        ids = {c["id"] for c in self.configs}
+        if config_id not in ids:
+            raise ConfigError(f"unknown config {config_id!r}; choose one of {', '.join(sorted(ids))}")
+        path = self.folder / f"{config_id}.yaml"
+        self.stop()
+        return self.start(path)
+
+    def status(self) -> dict:
+        control = self.control
+        if control is None:
+            return {}
+        s = control.status
+        s = s() if callable(s) else s
+        if hasattr(s, "_asdict"):
+            s = s._asdict()
+        elif not isinstance(s, dict):
+            s = {k: getattr(s, k) for k in ("paused", "speed", "trial", "step", "state") if hasattr(s, k)}
+        return {k: v for k, v in s.items() if isinstance(v, (str, int, float, bool, type(None)))}
