@@ -61,6 +61,16 @@ def guarded(command):
     return wrapper
 
 
+def trial_line(t: dict) -> str:
+    """One trial's outcome on one line (the record's ``trial_end`` event or summary entry)."""
+    dist = ", ".join(f"{k} {v:.2f} m" for k, v in t.get("min_clearance", {}).items())
+    return (
+        f"trial {t['index']}: {'reached the goal' if t['reached_goal'] else 'did not reach the goal'}"
+        f"{', COLLIDED with ' + ', '.join(t['collided_with']) if t['collided'] else ''}"
+        f" in {t['steps']} steps; closest to the edge of {dist}; solve {t['solve_time_ms']['median']:.2f} ms median"
+    )
+
+
 def _default_out(name: str) -> Path:
     return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
@@ -88,7 +98,8 @@ def _execute(exp, out: Path, quiet: bool, on_trial=None) -> dict:
     from chatmpc_core.record import RunRecord
     from chatmpc_core.runtime import Runner
 
-    console = Console(stderr=True)
+    # soft_wrap: one line per trial even when stderr is not a terminal (rich wraps at 80 there)
+    console = Console(stderr=True, soft_wrap=True)
     plugins = {
         f"{kind}:{getattr(exp.config, kind).type}": exp.registry.get(kind, getattr(exp.config, kind).type).distribution
         for kind in ("plant", "controller", "extractor", "updater", "user")
@@ -106,13 +117,7 @@ def _execute(exp, out: Path, quiet: bool, on_trial=None) -> dict:
 
     def trial_done(stats) -> None:
         progress.reset(task, total=exp.config.runtime.max_steps)
-        t = stats.as_dict()
-        dist = ", ".join(f"{k} {v:.2f} m" for k, v in t["min_clearance"].items())
-        console.print(
-            f"trial {t['index']}: {'reached the goal' if t['reached_goal'] else 'did not reach the goal'}"
-            f"{', COLLIDED with ' + ', '.join(t['collided_with']) if t['collided'] else ''}"
-            f" in {t['steps']} steps; closest to the edge of {dist}; solve {t['solve_time_ms']['median']:.2f} ms median"
-        )
+        console.print(trial_line(stats.as_dict()), soft_wrap=True, highlight=False, markup=False)
         if on_trial:
             on_trial(stats)
 
@@ -217,17 +222,21 @@ def chat(
     config: Path = typer.Argument(..., help="Experiment YAML file."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/NAME-TIME)."),
     overrides: Optional[List[str]] = SetOption,
+    live: bool = typer.Option(
+        False, "--live", help="Run trials in real time and take what you type while they run (driving)."
+    ),
 ):
-    """Talk to the controller between trials (the console user); 'quit' to stop."""
+    """Talk to the controller at the terminal; each reply prints at once. Enter runs the next trial, 'quit' stops."""
+    from chatmpc_core.chat import terminal_chat
     from chatmpc_core.experiment import load_experiment
 
     sets = list(overrides or [])
     if not any(s.startswith("runtime.trials=") for s in sets):
         sets.append("runtime.trials=1000")
-    exp = load_experiment(config, sets, user_type="console")
-    names = ", ".join(f"θ_{k} = {v:g}" for k, v in exp.interpreter.theta.items())
-    typer.echo(f"{exp.config.name}: {names}. Say e.g. what you would like it to do differently.")
-    _execute(exp, out or _default_out(exp.config.name), quiet=True)
+    if live and not any(s.startswith("runtime.realtime=") for s in sets):
+        sets.append("runtime.realtime=true")
+    exp = load_experiment(config, sets, user_type="scripted")
+    terminal_chat(exp, out or _default_out(exp.config.name), live=live, echo=typer.echo)
 
 
 @app.command()

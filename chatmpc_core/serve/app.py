@@ -79,8 +79,10 @@ class Console:
     async def broadcast_forever(self) -> None:
         cursor: dict = {}
         period = 1.0 / BROADCAST_HZ
+        loop, woken = asyncio.get_running_loop(), asyncio.Event()
+        self.hub.wake = lambda: loop.call_soon_threadsafe(woken.set)
+        next_tick = time.perf_counter()
         while True:
-            started = time.perf_counter()
             try:
                 messages = self.hub.tick(cursor, self.manager.status())
             except Exception as exc:  # never let a bad frame stop the stream
@@ -89,7 +91,11 @@ class Console:
                 if m.get("type") == "reload":
                     m = self.hello()
                 self.send_all(m)
-            await asyncio.sleep(max(0.0, period - (time.perf_counter() - started)))
+            # Every 1/25 s, or at once when a reply is ready.
+            next_tick = max(next_tick + period, time.perf_counter())
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(woken.wait(), max(0.0, next_tick - time.perf_counter()))
+            woken.clear()
 
     def hello(self) -> dict:
         return self.hub.hello(self.manager.status(), self.manager.configs, self.manager.config.stem)

@@ -63,6 +63,8 @@ class Hub(RunListener):
         self._interval_ema = None
         self._solve_ema = None
         self._examples: list[str] = []
+        self.wake = lambda: None
+        """Set by the server: a thread-safe nudge so that chat replies go out at once."""
 
     # --- a new session --------------------------------------------------------------------
 
@@ -94,7 +96,9 @@ class Hub(RunListener):
 
     def add_chat(self, entry: dict) -> dict:
         with self._lock:
-            return self._chat(entry)
+            entry = self._chat(entry)
+        self._nudge()
+        return entry
 
     def _chat(self, entry: dict) -> dict:
         self._ids += 1
@@ -142,6 +146,13 @@ class Hub(RunListener):
                     {"theta": jsonable(data.get("theta_after")), "prompt": data.get("prompt"), "trial": trial}
                 )
                 self.outbox.append({"type": "theta", "history": list(self.theta_history)})
+        self._nudge()
+
+    def _nudge(self) -> None:
+        try:
+            self.wake()
+        except RuntimeError:  # the server's loop has closed: nothing to nudge
+            pass
 
     def on_trial_end(self, stats) -> None:
         stats = jsonable(stats)

@@ -71,10 +71,10 @@
     const li = el("li", e.role);
     if (e.role === "user") {
       li.appendChild(el("div", "text", e.text));
-      li.appendChild(el("div", "meta", e.source === "voice" ? "🎤 spoken" : e.source === "chip" ? "chip" : "you"));
+      li.appendChild(el("div", "meta", e.source === "voice" ? "spoken" : e.source === "chip" ? "chip" : "you"));
     } else {
       const q = e.question;
-      if (q) { li.classList.add("question"); li.appendChild(el("div", "text", "❓ " + (typeof q === "string" ? q : (q.text || JSON.stringify(q))))); }
+      if (q) { li.classList.add("question"); li.appendChild(el("div", "text", "Question: " + (typeof q === "string" ? q : (q.text || JSON.stringify(q))))); }
       else if (!e.understood) li.classList.add("not-understood");
       li.appendChild(el("div", "text", e.reply || ""));
       const meta = el("div", "meta");
@@ -84,8 +84,9 @@
       meta.appendChild(document.createTextNode(` · confidence ${(e.confidence ?? 0).toFixed(2)}` + (e.latency_ms !== undefined ? ` · ${e.latency_ms.toFixed(0)} ms` : "") + (e.step !== null && e.step !== undefined ? ` · trial ${e.trial} step ${e.step}` : e.trial ? ` · before trial ${e.trial}` : "")));
       li.appendChild(meta);
       if (e.theta_before && e.theta_after) {
-        const parts = Object.keys(e.theta_after).map((k) => `θ_${k} ${fmt(e.theta_before[k])} → ${fmt(e.theta_after[k])}`);
-        li.appendChild(el("div", "theta-change", parts.join("   ")));
+        const keys = Object.keys(e.theta_after), moved = keys.filter((k) => e.theta_before[k] !== e.theta_after[k]);
+        const parts = (moved.length ? moved : keys).map((k) => `θ_${k} ${fmt(e.theta_before[k])} → ${fmt(e.theta_after[k])}`);
+        li.appendChild(el("div", "theta-change", (moved.length ? "" : "unchanged: ") + parts.join("   ")));
       }
       if (e.examples && e.examples.length) {
         li.appendChild(el("div", "meta", "Try, for example:"));
@@ -229,8 +230,24 @@
     } else {
       g.fillStyle = col; g.strokeStyle = "#1d2330"; g.lineWidth = 1.5; g.beginPath(); g.arc(px, py, Math.max(0.12 * s, 6), 0, 7); g.fill(); g.stroke();
     }
+    legend(g, S.trails, col, (f.obstacles || []).some((o) => !names.has(o.name)), f.plan && f.plan.length);
     // scale bar
     g.fillStyle = "#1d2330"; g.fillRect(12, H - 26, step * s, 3); g.fillText(`${+step.toFixed(6)} m`, 12, H - 30);
+  }
+  function legend(g, trails, col, virtual, plan) {
+    const rows = trails.slice(-4).map((t, i, a) => [COLORS[(t.trial - 1) % 10], `trial ${t.trial}${i === a.length - 1 ? " (now)" : ""}`, "solid"]);
+    if (plan) rows.push([col, "predicted plan", "dash"]);
+    if (virtual) rows.push(["#d62728", "reported obstacle", "dot"]);
+    rows.push(["#4d4d4d", "seen / unseen obstacle", "obst"]);
+    g.font = "12px system-ui"; const w = 170, h = 8 + rows.length * 17;
+    g.fillStyle = "rgba(255,255,255,0.85)"; g.fillRect(8, 8, w, h); g.strokeStyle = "#dfe3ea"; g.lineWidth = 1; g.strokeRect(8, 8, w, h);
+    rows.forEach(([c, label, kind], i) => {
+      const y = 22 + i * 17; g.strokeStyle = c; g.lineWidth = 2;
+      g.setLineDash(kind === "dash" ? [4, 3] : kind === "dot" ? [2, 3] : []);
+      if (kind === "obst") { g.fillStyle = "rgba(77,77,77,0.35)"; g.beginPath(); g.arc(20, y - 4, 5, 0, 7); g.fill(); g.setLineDash([3, 2]); g.lineWidth = 1; g.beginPath(); g.arc(34, y - 4, 5, 0, 7); g.stroke(); }
+      else { g.beginPath(); g.moveTo(14, y - 4); g.lineTo(40, y - 4); g.stroke(); }
+      g.setLineDash([]); g.fillStyle = "#1d2330"; g.fillText(label, 48, y);
+    });
   }
   function star(g, x, y, r, color) {
     g.fillStyle = color; g.beginPath();
