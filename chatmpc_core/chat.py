@@ -91,10 +91,12 @@ def terminal_chat(exp, out: Path, *, live: bool = False, echo: Callable[[str], N
                     control.start()
             elif kind == "reply":
                 waiting_reply = max(0, waiting_reply - 1)
-                echo(f"  {data.reply}")
-                question = getattr(data, "as_dict", lambda: {})().get("question")
-                if question:
-                    echo(f"  ? {question if isinstance(question, str) else question.get('text', question)}")
+                row = data.as_dict()
+                echo(f"  {row['reply']}")
+                if row.get("question") and row["question"] != row["reply"]:
+                    echo(f"  ? {row['question']}")
+                if row.get("question") and row.get("options"):
+                    echo("    answer: " + " / ".join(str(o.get("label")) for o in row["options"]))
             elif kind == "trial_start":
                 between = False
             elif kind == "trial_end":

@@ -74,13 +74,26 @@
       li.appendChild(el("div", "meta", e.source === "voice" ? "spoken" : e.source === "chip" ? "chip" : "you"));
     } else {
       const q = e.question;
-      if (q) { li.classList.add("question"); li.appendChild(el("div", "text", "Question: " + (typeof q === "string" ? q : (q.text || JSON.stringify(q))))); }
-      else if (!e.understood) li.classList.add("not-understood");
-      li.appendChild(el("div", "text", e.reply || ""));
+      if (q) {
+        li.classList.add("question");
+        li.appendChild(el("div", "qlabel", "Question"));
+        li.appendChild(el("div", "text", q));
+        if (e.reply && e.reply !== q) li.appendChild(el("div", "text", e.reply));
+        if (e.options && e.options.length) {
+          const row = el("div", "options");
+          for (const o of e.options) { const b = el("button", "chip", o.label); b.type = "button"; b.onclick = () => sendPrompt(o.label, "chip"); row.appendChild(b); }
+          li.appendChild(row);
+        }
+      } else {
+        if (!e.understood) li.classList.add("not-understood");
+        li.appendChild(el("div", "text", e.reply || ""));
+      }
+      if (e.answered_question) li.appendChild(el("div", "meta", "answers: " + e.answered_question));
       const meta = el("div", "meta");
       if (e.command) meta.appendChild(el("span", "intent", e.command));
       else if (e.understood) meta.appendChild(el("span", "intent", e.intent || "understood"));
-      else if (!q) meta.appendChild(el("span", "intent", "not understood"));
+      else if (q) meta.appendChild(el("span", "intent", "asking back"));
+      else meta.appendChild(el("span", "intent", "not understood"));
       meta.appendChild(document.createTextNode(` · confidence ${(e.confidence ?? 0).toFixed(2)}` + (e.latency_ms !== undefined ? ` · ${e.latency_ms.toFixed(0)} ms` : "") + (e.step !== null && e.step !== undefined ? ` · trial ${e.trial} step ${e.step}` : e.trial ? ` · before trial ${e.trial}` : "")));
       li.appendChild(meta);
       if (e.theta_before && e.theta_after) {
@@ -93,7 +106,7 @@
         const ul = el("ul", "examples"); for (const x of e.examples) ul.appendChild(el("li", null, x)); li.appendChild(ul);
       }
       if ($("speak-replies").checked && "speechSynthesis" in window && Date.now() / 1000 - (e.at || 0) < 5) {
-        try { speechSynthesis.speak(new SpeechSynthesisUtterance(q ? (typeof q === "string" ? q : q.text) : e.reply)); } catch (err) { /* no voice */ }
+        try { speechSynthesis.speak(new SpeechSynthesisUtterance(q || e.reply)); } catch (err) { /* no voice */ }
       }
     }
     const list = $("chat"); list.appendChild(li); list.scrollTop = list.scrollHeight;
