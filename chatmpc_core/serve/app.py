@@ -14,6 +14,7 @@ latest frame, new trail points, control status, step rate), ``chat``, ``theta``,
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import contextlib
 import hmac
 import json
@@ -46,6 +47,8 @@ class Console:
         self.prompt_limit, self.prompt_window_s = prompt_limit, prompt_window_s
         self.clients: set[Client] = set()
         self.switching = False
+        # say() may interpret at once (between trials): off the event loop, one at a time, in order.
+        self._say = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="chatmpc-say")
 
     # --- access ---------------------------------------------------------------------------
 
@@ -156,8 +159,14 @@ class Console:
         client.prompt_times.append(now)
         source = source if source in ("console", "voice", "chip") else "console"
         self.hub.add_chat({"role": "user", "text": text.strip(), "source": source})
-        self.manager.control.say(text.strip(), source=source)
+        self._say.submit(self._said, self.manager.control, text.strip(), source)
         return None
+
+    def _said(self, control, text: str, source: str) -> None:
+        try:
+            control.say(text, source=source)
+        except Exception as exc:  # reported on the page; the server keeps serving
+            self.hub.notice(f"the prompt could not be passed on: {type(exc).__name__}: {exc}")
 
     async def switch(self, config_id) -> dict | None:
         if not isinstance(config_id, str):
