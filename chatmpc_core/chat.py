@@ -23,7 +23,8 @@ REPLY_WAIT_S = 120.0
 def terminal_chat(exp, out: Path, *, live: bool = False, echo: Callable[[str], None] = print,
                   stdin=None) -> dict | None:
     from chatmpc_core.cli import trial_line
-    from chatmpc_core.session import RunControl, RunListener, run_session
+    from chatmpc_core.runtime import RunControl, RunListener
+    from chatmpc_core.session import run_session
 
     stdin = stdin or sys.stdin
     inbox: queue.Queue = queue.Queue()
@@ -41,8 +42,7 @@ def terminal_chat(exp, out: Path, *, live: bool = False, echo: Callable[[str], N
         def on_run_end(self, summary):
             inbox.put(("run_end", summary))
 
-    control = RunControl()
-    control.hold_between_trials = True
+    control = RunControl(hold_between_trials=True)
     result: dict = {}
 
     def run():

@@ -17,10 +17,7 @@ import threading
 import time
 from typing import Any
 
-try:
-    from chatmpc_core.session import RunListener
-except ImportError:  # pragma: no cover - the runtime's session API is required to serve
-    RunListener = object  # type: ignore[assignment,misc]
+from chatmpc_core.runtime import RunListener
 
 CHAT_LIMIT = 500
 TRAIL_LIMIT = 5000

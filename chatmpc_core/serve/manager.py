@@ -115,7 +115,8 @@ class SessionManager:
     def start(self, config: Path | None = None) -> Path:
         """Load ``config`` (default: the current one) and start its run, held before trial 1."""
         from chatmpc_core.experiment import load_experiment
-        from chatmpc_core.session import RunControl, run_session
+        from chatmpc_core.runtime import RunControl
+        from chatmpc_core.session import run_session
 
         with self._lock:
             config = Path(config) if config else self.config
@@ -126,8 +127,7 @@ class SessionManager:
             while out.exists() and any(out.iterdir()) and out in self.records:
                 out = out.with_name(out.name + "-new")
             self.records.append(out)
-            control = RunControl()
-            control.hold_between_trials = True
+            control = RunControl(hold_between_trials=True)
             examples = example_sentences(exp)
             scene = {**scene_of(exp, config), "examples": examples}
             self.hub.reset(scene, str(out), exp.interpreter.theta, examples)
@@ -161,13 +161,8 @@ class SessionManager:
         return self.start(path)
 
     def status(self) -> dict:
+        """The control's status: paused, speed, trial, step, state."""
         control = self.control
         if control is None:
             return {}
-        s = control.status
-        s = s() if callable(s) else s
-        if hasattr(s, "_asdict"):
-            s = s._asdict()
-        elif not isinstance(s, dict):
-            s = {k: getattr(s, k) for k in ("paused", "speed", "trial", "step", "state") if hasattr(s, k)}
-        return {k: v for k, v in s.items() if isinstance(v, (str, int, float, bool, type(None)))}
+        return {k: getattr(control, k) for k in ("paused", "speed", "trial", "step", "state")}
