@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Callable
 
 QUIT = {"quit", "exit", "q", ":q"}
+NO_USER = "user={type: scripted}"
+"""The override that makes the person the only user: a scripted user who says nothing."""
 REPLY_WAIT_S = 120.0
 
 

@@ -221,15 +221,16 @@ def chat(
     ),
 ):
     """Talk to the controller at the terminal; each reply prints at once. Enter runs the next trial, 'quit' stops."""
-    from chatmpc_core.chat import terminal_chat
+    from chatmpc_core.chat import NO_USER, terminal_chat
     from chatmpc_core.experiment import load_experiment
 
-    sets = list(overrides or [])
+
+    sets = [NO_USER, *(overrides or [])]  # the person is the user: the config's says nothing
     if not any(s.startswith("runtime.trials=") for s in sets):
         sets.append("runtime.trials=1000")
     if live and not any(s.startswith("runtime.realtime=") for s in sets):
         sets.append("runtime.realtime=true")
-    exp = load_experiment(config, sets, user_type="scripted")
+    exp = load_experiment(config, sets)
     terminal_chat(exp, out or _default_out(exp.config.name), live=live, echo=typer.echo)
 
 

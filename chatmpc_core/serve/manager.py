@@ -12,6 +12,7 @@ from pathlib import Path
 
 import yaml
 
+from chatmpc_core.chat import NO_USER
 from chatmpc_core.errors import ConfigError
 from chatmpc_core.serve.hub import Hub
 
@@ -100,7 +101,9 @@ class SessionManager:
         self.configs = sibling_configs(self.config)
 
     def _sets(self) -> list[str]:
-        sets = list(self.overrides)
+        # The person at the page is the user: the config's own (scripted, simulated) user is
+        # replaced by one who says nothing by itself.
+        sets = [NO_USER, *self.overrides]
         if not any(s.startswith("runtime.realtime=") for s in sets):
             sets.append("runtime.realtime=true")
         if not any(s.startswith("runtime.trials=") for s in sets):
@@ -120,7 +123,7 @@ class SessionManager:
 
         with self._lock:
             config = Path(config) if config else self.config
-            load = self._load or (lambda p, s: load_experiment(p, s, user_type="scripted"))
+            load = self._load or load_experiment
             exp = load(config, self._sets())
             self.config = config
             out = self._out_dir(exp.config.name)

@@ -99,7 +99,8 @@
       if (e.theta_before && e.theta_after) {
         const keys = Object.keys(e.theta_after), moved = keys.filter((k) => e.theta_before[k] !== e.theta_after[k]);
         const parts = (moved.length ? moved : keys).map((k) => `θ_${k} ${fmt(e.theta_before[k])} → ${fmt(e.theta_after[k])}`);
-        li.appendChild(el("div", "theta-change", (moved.length ? "" : "unchanged: ") + parts.join("   ")));
+        li.appendChild(el("div", "theta-change", moved.length ? parts.join("   ")
+          : "θ unchanged: " + keys.map((k) => `θ_${k} = ${fmt(e.theta_after[k])}`).join(", ")));
       }
       if (e.examples && e.examples.length) {
         li.appendChild(el("div", "meta", "Try, for example:"));
@@ -235,13 +236,21 @@
     }
     // the plant: a car (heading) or a disc
     const [px, py] = P(f.position[0], f.position[1]);
-    if (f.heading !== null && f.heading !== undefined) {
-      const len = Math.max(4.5 * s, 16), wid = Math.max(1.9 * s, 8), [hx, hy] = P(f.position[0] + Math.cos(f.heading), f.position[1] + Math.sin(f.heading));
-      g.save(); g.translate(px, py); g.rotate(Math.atan2(hy - py, hx - px));
+    const hasHeading = f.heading !== null && f.heading !== undefined;
+    const [hx, hy] = hasHeading ? P(f.position[0] + Math.cos(f.heading), f.position[1] + Math.sin(f.heading)) : [px + 1, py];
+    const angle = Math.atan2(hy - py, hx - px);
+    if (hasHeading && sc.plant === "bicycle") {
+      // a car, 4.5 m × 1.9 m to scale (never smaller than 16 × 8 px), windscreen forward
+      const len = Math.max(4.5 * s, 16), wid = Math.max(1.9 * s, 8);
+      g.save(); g.translate(px, py); g.rotate(angle);
       g.fillStyle = col; g.strokeStyle = "#1d2330"; g.lineWidth = 1.5; g.fillRect(-len / 2, -wid / 2, len, wid); g.strokeRect(-len / 2, -wid / 2, len, wid);
-      g.fillStyle = "#fff"; g.fillRect(len / 2 - len * 0.28, -wid / 2 + 2, len * 0.18, wid - 4); g.restore();
+      g.fillStyle = "#fff"; g.fillRect(len / 2 - len * 0.3, -wid / 2 + 2, len * 0.14, wid - 4); g.restore();
     } else {
-      g.fillStyle = col; g.strokeStyle = "#1d2330"; g.lineWidth = 1.5; g.beginPath(); g.arc(px, py, Math.max(0.12 * s, 6), 0, 7); g.fill(); g.stroke();
+      const r = Math.max(0.12 * s, 7);
+      g.fillStyle = col; g.strokeStyle = "#1d2330"; g.lineWidth = 1.5; g.beginPath(); g.arc(px, py, r, 0, 7); g.fill(); g.stroke();
+      if (hasHeading && Math.hypot(...(f.x || []).slice(2, 4)) > 1e-3) {
+        g.strokeStyle = "#1d2330"; g.lineWidth = 2; g.beginPath(); g.moveTo(px, py); g.lineTo(px + 2 * r * Math.cos(angle), py + 2 * r * Math.sin(angle)); g.stroke();
+      }
     }
     legend(g, S.trails, col, (f.obstacles || []).some((o) => !names.has(o.name)), f.plan && f.plan.length);
     // scale bar
