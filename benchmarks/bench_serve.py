@@ -62,6 +62,7 @@ class Watcher:
         self.frames: list[float] = []
         self.sent: dict[str, float] = {}
         self.latency_ms: list[float] = []
+        self.interpret_ms: list[float] = []
         self.errors: list[str] = []
         self._stop = False
         self._lock = threading.Lock()
@@ -84,6 +85,7 @@ class Watcher:
                     sent = self.sent.pop(msg["entry"]["prompt"], None)
                 if sent is not None:
                     self.latency_ms.append((now - sent) * 1e3)
+                    self.interpret_ms.append(float(msg["entry"].get("latency_ms") or 0.0))
             elif msg["type"] == "error":
                 self.errors.append(msg["message"])
 
@@ -159,6 +161,7 @@ def main() -> int:
             loaded = np.diff(stamps[k1:k1 + args.steps]) * 1e3
             rates = [w.rate_hz(t1 + 0.5, t2) for w in watchers]
             latency = [x for w in watchers for x in w.latency_ms]
+            interpret = [x for w in watchers for x in w.interpret_ms]
             errors = [e for w in watchers for e in w.errors]
             for w in watchers:
                 w.close()
@@ -175,7 +178,9 @@ def main() -> int:
         "p99_ratio_clients_vs_none": pct(loaded, 99) / pct(idle, 99),
         "state_rate_hz_per_client": [round(r, 1) for r in rates],
         "prompt_to_reply_ms": {"n": len(latency), "p50": pct(latency, 50), "p95": pct(latency, 95)},
+        "interpreter_ms": {"p50": pct(interpret, 50), "p95": pct(interpret, 95)},
         "errors": errors,
+        "load_average": os.getloadavg(),
         "machine": {"python": sys.version.split()[0], "platform": platform.platform(), "cpus": os.cpu_count()},
     }
     print(json.dumps(res, indent=2))
@@ -184,7 +189,8 @@ def main() -> int:
           f"p99 {pct(loaded, 99):.1f} ms ({res['p99_over_dt_with_clients']:.2f} Δt)")
     print(f"state stream: {', '.join(f'{r:.1f}' for r in rates)} Hz per client")
     print(f"prompt → reply shown: p50 {res['prompt_to_reply_ms']['p50']:.0f} ms, p95 {res['prompt_to_reply_ms']['p95']:.0f} ms "
-          f"({len(latency)} prompts)")
+          f"({len(latency)} prompts; of which the interpreter itself p50 {pct(interpret, 50):.0f} ms)")
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))
     return 0

@@ -212,3 +212,39 @@ def test_a_page_that_stops_reading_never_blocks_the_sender():
 
     client = asyncio.run(go())
     assert client.lagging and client.queue.qsize() == 4
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM"])  # uvicorn handles SIGINT (Ctrl-C) the same way
+def test_a_signal_to_chatmpc_serve_completes_the_record(tmp_path, signame):
+    import signal
+    import subprocess
+    import sys
+
+    port, out = free_port(), tmp_path / "rec"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "chatmpc_core.cli", "serve", str(CONFIGS / "navigation_env_a_regex.yaml"),
+         "--port", str(port), "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=CONFIGS.parent,
+    )
+    try:
+        line = proc.stdout.readline()
+        assert f"http://127.0.0.1:{port}/" in line, (line, proc.stderr.read() if proc.poll() is not None else "")
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                ws = connect(f"ws://127.0.0.1:{port}/ws")
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the server did not listen"
+                time.sleep(0.1)
+        with ws:
+            ws.recv(timeout=10)
+            ws.send(json.dumps({"type": "control", "action": "start"}))
+            recv_until(ws, lambda m: m["type"] == "state" and m["frame"] and m["frame"]["step"] >= 3)
+            proc.send_signal(getattr(signal, signame))
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] and summary["trials"] and summary["trials"][0]["steps"] >= 3
+    assert (out / "figures" / "trajectories.png").is_file()
