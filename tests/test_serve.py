@@ -80,9 +80,9 @@ def test_token_is_required_for_http_and_websocket_and_origin_is_checked(console)
         assert json.loads(ws.recv(timeout=5))["type"] == "hello"
 
 
-def test_a_non_loopback_host_gets_a_generated_token_in_its_url():
+def test_a_non_loopback_host_gets_a_generated_token_in_its_url(tmp_path):
     served = serve.build(CONFIGS / "navigation_env_a_regex.yaml", host="0.0.0.0", port=free_port(),
-                         out=None, overrides=["runtime.max_steps=5"], load=None)
+                         out=tmp_path / "rec", overrides=["runtime.max_steps=5"])
     try:
         assert "?token=" in served.url and len(served.console.token) >= 24
     finally:

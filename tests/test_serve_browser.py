@@ -21,6 +21,7 @@ from chatmpc_core import serve
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 SCREENSHOT = ROOT / "docs" / "images" / "console.png"
+SCREENSHOT_DRIVING = ROOT / "docs" / "images" / "console_driving.png"
 CHROMIUM = os.environ.get("CHATMPC_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = os.environ.get("CHATMPC_CHROMEDRIVER") or shutil.which("chromedriver") or "/usr/bin/chromedriver"
 
@@ -102,11 +103,13 @@ def click(driver, element_id):
     driver.find_element(By.ID, element_id).click()
 
 
-def test_navigation_env_a_in_chromium(browser, tmp_path):
+def test_navigation_env_a_in_chromium(browser, tmp_path, monkeypatch):
     from selenium.common.exceptions import NoAlertPresentException
     from selenium.webdriver.common.by import By
 
-    served = serve.start_in_thread(CONFIGS / "navigation_env_a_regex.yaml", port=free_port(), out=tmp_path / "rec")
+    monkeypatch.chdir(tmp_path)  # the record goes to runs/..., as the page shows it
+    served = serve.start_in_thread(CONFIGS / "navigation_env_a_regex.yaml", port=free_port(),
+                                   out=Path("runs") / "navigation_env_a")
     try:
         browser.get(served.url)
         wait(browser, "window.chatmpc.scene && window.chatmpc.ws.readyState === 1", what="the page to connect")
@@ -167,8 +170,10 @@ def test_navigation_env_a_in_chromium(browser, tmp_path):
         served.stop()
 
 
-def test_driving_case1_report_during_the_drive(browser, tmp_path):
-    served = serve.start_in_thread(CONFIGS / "driving_case1_regex.yaml", port=free_port(), out=tmp_path / "rec")
+def test_driving_case1_report_during_the_drive(browser, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    served = serve.start_in_thread(CONFIGS / "driving_case1_regex.yaml", port=free_port(),
+                                   out=Path("runs") / "driving_case1")
     try:
         browser.get(served.url)
         wait(browser, "window.chatmpc.scene && window.chatmpc.ws.readyState === 1", what="the page to connect")
@@ -189,6 +194,8 @@ def test_driving_case1_report_during_the_drive(browser, tmp_path):
         wait(browser, f"window.chatmpc.frame.obstacles.some(o => !{names!r}.includes(o.name))", 5,
              "the reported (virtual) obstacle to appear")
         assert canvas(browser) != first
+        wait(browser, f"{dist} < 16", 10)
+        browser.save_screenshot(str(SCREENSHOT_DRIVING))
         # The car swerves: once past the obstacle, its path never came within the obstacle's radius.
         wait(browser, f"window.chatmpc.frame.position[1] < {unseen['center'][1] - 8}", 30, "the car to pass the obstacle")
         closest = browser.execute_script(f"""return Math.min(...window.chatmpc.trails[window.chatmpc.trails.length - 1]
