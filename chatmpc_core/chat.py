@@ -25,7 +25,7 @@ REPLY_WAIT_S = 120.0
 def terminal_chat(exp, out: Path, *, live: bool = False, echo: Callable[[str], None] = print,
                   stdin=None) -> dict | None:
     from chatmpc_core.cli import trial_line
-    from chatmpc_core.runtime import RunControl, RunListener
+    from chatmpc_core.control import RunControl, RunListener
     from chatmpc_core.session import run_session
 
     stdin = stdin or sys.stdin

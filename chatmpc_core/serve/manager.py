@@ -82,6 +82,19 @@ def scene_of(exp, config: Path) -> dict:
     }
 
 
+def _can_predict_plan(config: Path, sets: list[str]) -> bool:
+    """Whether the config's controller has a ``predict_plan`` switch (MPPI does; it costs a little)."""
+    from chatmpc_core.config import load_config
+    from chatmpc_core.registry import load_registry
+
+    cfg, _ = load_config(config, sets)
+    try:
+        cls = load_registry().get("controller", cfg.controller.type).cls
+    except KeyError:
+        return False  # the build reports the unknown type
+    return "predict_plan" in getattr(getattr(cls, "Params", None), "model_fields", {})
+
+
 class SessionManager:
     """Loads a config, runs it with ``run_session`` on a thread, stops it, switches it."""
 
@@ -100,7 +113,7 @@ class SessionManager:
         self._lock = threading.Lock()
         self.configs = sibling_configs(self.config)
 
-    def _sets(self) -> list[str]:
+    def _sets(self, config: Path) -> list[str]:
         # The person at the page is the user: the config's own (scripted, simulated) user is
         # replaced by one who says nothing by itself.
         sets = [NO_USER, *self.overrides]
@@ -108,6 +121,8 @@ class SessionManager:
             sets.append("runtime.realtime=true")
         if not any(s.startswith("runtime.trials=") for s in sets):
             sets.append(f"runtime.trials={DEFAULT_TRIALS}")
+        if not any(s.startswith("controller.predict_plan=") for s in sets) and _can_predict_plan(config, sets):
+            sets.append("controller.predict_plan=true")  # the page draws the plan
         return sets
 
     def _out_dir(self, name: str) -> Path:
@@ -118,13 +133,13 @@ class SessionManager:
     def start(self, config: Path | None = None) -> Path:
         """Load ``config`` (default: the current one) and start its run, held before trial 1."""
         from chatmpc_core.experiment import load_experiment
-        from chatmpc_core.runtime import RunControl
+        from chatmpc_core.control import RunControl
         from chatmpc_core.session import run_session
 
         with self._lock:
             config = Path(config) if config else self.config
             load = self._load or load_experiment
-            exp = load(config, self._sets())
+            exp = load(config, self._sets(config))
             self.config = config
             out = self._out_dir(exp.config.name)
             while out.exists() and any(out.iterdir()) and out in self.records:
