@@ -107,9 +107,10 @@ class Watcher:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", type=Path, default=CONFIG)
-    ap.add_argument("--steps", type=int, default=150, help="Steps measured per phase.")
+    ap.add_argument("--steps", type=int, default=240, help="Steps measured with and without clients, each.")
     ap.add_argument("--clients", type=int, default=3)
-    ap.add_argument("--prompts", type=int, default=10, help="Prompts timed (one every 0.5 s).")
+    ap.add_argument("--prompts", type=int, default=12, help="Prompts timed (one every 0.5 s).")
+    ap.add_argument("--rounds", type=int, default=3, help="Alternating idle/watched chunks.")
     ap.add_argument("--json", type=Path, help="Also write the results here.")
     args = ap.parse_args()
 
@@ -117,17 +118,23 @@ def main() -> int:
     from chatmpc_core.serve.hub import Hub
 
     stamps: list[float] = []
+    trials: list[int] = []
 
     class TimedHub(Hub):
         def on_step(self, frame):
             stamps.append(time.perf_counter())
+            trials.append(frame.trial)
             super().on_step(frame)
+
+    def intervals(a: int, b: int) -> list[float]:
+        """Step intervals (ms) between stamps a..b, within a trial (trial boundaries left out)."""
+        return [(stamps[i + 1] - stamps[i]) * 1e3 for i in range(a, b - 1) if trials[i + 1] == trials[i]]
 
 
     with TemporaryDirectory() as tmp:
         t_load = time.perf_counter()
         served = serve.build(args.config, port=free_port(), out=Path(tmp) / "rec",
-                             overrides=[f"runtime.max_steps={4 * args.steps + 100}"],
+                             overrides=[f"runtime.max_steps={6 * args.steps + 400}"],
                              prompt_limit=1000, prompt_window_s=1.0)
         # Swap the hub's step callback for the timed one (same object, same state).
         served.manager.hub.__class__ = TimedHub
@@ -139,32 +146,39 @@ def main() -> int:
         dt = served.manager.hub.scene["dt"]
         url = served.url.split("?")[0].replace("http://", "ws://") + "ws"
         try:
+            served.manager.control.hold_between_trials = False  # trials follow one another
             served.manager.control.start()
             while len(stamps) < 20:  # warm up: the first steps compile and fill caches
                 time.sleep(0.05)
-            k0 = len(stamps)
-            while len(stamps) < k0 + args.steps:
-                time.sleep(0.05)
-            idle = np.diff(stamps[k0:k0 + args.steps]) * 1e3
-            watchers = [Watcher(url) for _ in range(args.clients)]
-            k1 = len(stamps)
-            t1 = time.perf_counter()
+            # Alternate idle and watched chunks so that a drifting machine load hits both alike.
+            chunk = max(10, args.steps // args.rounds)
+            idle, loaded, rates, latency, interpret, errors = [], [], [], [], [], []
             sent = 0
-            while len(stamps) < k1 + args.steps or sent < args.prompts:
-                if sent < args.prompts:
-                    watchers[sent % len(watchers)].prompt(f"{PROMPTS[sent % len(PROMPTS)]} ({sent})"
-                                                          if PROMPTS[sent % len(PROMPTS)] != "undo" else "undo")
-                    sent += 1
-                time.sleep(0.5)
-            t2 = time.perf_counter()
-            time.sleep(1.0)  # the last replies
-            loaded = np.diff(stamps[k1:k1 + args.steps]) * 1e3
-            rates = [w.rate_hz(t1 + 0.5, t2) for w in watchers]
-            latency = [x for w in watchers for x in w.latency_ms]
-            interpret = [x for w in watchers for x in w.interpret_ms]
-            errors = [e for w in watchers for e in w.errors]
-            for w in watchers:
-                w.close()
+            per_round = -(-args.prompts // args.rounds)
+            for _ in range(args.rounds):
+                k0 = len(stamps)
+                while len(stamps) < k0 + chunk + 1:
+                    time.sleep(0.02)
+                idle += intervals(k0, k0 + chunk + 1)
+                watchers = [Watcher(url) for _ in range(args.clients)]
+                k1, t1 = len(stamps), time.perf_counter()
+                said = 0
+                while len(stamps) < k1 + chunk + 1 or said < per_round:
+                    if said < per_round and sent < args.prompts:
+                        text = PROMPTS[sent % len(PROMPTS)]
+                        watchers[sent % len(watchers)].prompt(text if text == "undo" else f"{text} ({sent})")
+                        sent += 1
+                    said += 1
+                    time.sleep(0.5)
+                t2 = time.perf_counter()
+                loaded += intervals(k1, k1 + chunk + 1)
+                time.sleep(1.0)  # the last replies
+                rates += [w.rate_hz(t1 + 0.3, t2) for w in watchers]
+                latency += [x for w in watchers for x in w.latency_ms]
+                interpret += [x for w in watchers for x in w.interpret_ms]
+                errors += [e for w in watchers for e in w.errors]
+                for w in watchers:
+                    w.close()
         finally:
             served.stop()
     res = {
@@ -172,8 +186,9 @@ def main() -> int:
         "dt_ms": dt * 1e3,
         "load_s": round(load_s, 2),
         "steps_per_phase": args.steps,
-        "interval_ms_0_clients": {"p50": pct(idle, 50), "p99": pct(idle, 99), "max": float(idle.max())},
-        f"interval_ms_{args.clients}_clients": {"p50": pct(loaded, 50), "p99": pct(loaded, 99), "max": float(loaded.max())},
+        "rounds": args.rounds,
+        "interval_ms_0_clients": {"n": len(idle), "p50": pct(idle, 50), "p99": pct(idle, 99), "max": float(max(idle))},
+        f"interval_ms_{args.clients}_clients": {"n": len(loaded), "p50": pct(loaded, 50), "p99": pct(loaded, 99), "max": float(max(loaded))},
         "p99_over_dt_with_clients": pct(loaded, 99) / (dt * 1e3),
         "p99_ratio_clients_vs_none": pct(loaded, 99) / pct(idle, 99),
         "state_rate_hz_per_client": [round(r, 1) for r in rates],
