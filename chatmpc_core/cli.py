@@ -255,6 +255,15 @@ def serve(
         raise ConfigError(f"chatmpc serve needs the web extra ({exc.name} is missing): pip install 'chatmpc[web]'") from None
     if token is not None and len(token) < 8:
         raise ConfigError("--token: use at least 8 characters")
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind((host, port))
+    except OSError as exc:
+        raise ConfigError(f"--host {host} --port {port}: cannot listen there ({exc.strerror}); "
+                          "choose another --port") from None
     served = served_mod.build(config, host=host, port=port, out=out, overrides=overrides, token=token)
     typer.echo(f"{served.manager.hub.scene.get('name')}: live console on {served.url}")
     typer.echo(f"record: {served.records[-1]} (Ctrl-C ends the session and completes the record)")

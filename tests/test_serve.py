@@ -248,3 +248,13 @@ def test_a_signal_to_chatmpc_serve_completes_the_record(tmp_path, signame):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] and summary["trials"] and summary["trials"][0]["steps"] >= 3
     assert (out / "figures" / "trajectories.png").is_file()
+
+
+def test_serve_on_a_busy_port_is_bad_input_and_writes_nothing(chatmpc, tmp_path):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        result = chatmpc("serve", CONFIGS / "navigation_env_a_regex.yaml", "--port", port, "--out", tmp_path / "rec")
+    assert result.returncode == 2 and f"--port {port}: cannot listen there" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "rec").exists()
