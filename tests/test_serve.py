@@ -107,6 +107,9 @@ def test_bad_messages_get_error_replies_and_the_server_keeps_serving(console):
         reply = replies(ws)[0]["entry"]
         assert reply["theta_before"] == theta0  # the long prompt changed nothing
         assert reply["intent"] == "away_from_vase" and reply["theta_after"]["vase"] < theta0["vase"]
+        ws.send(json.dumps({"type": "prompt", "text": "undo"}))
+        undone = replies(ws)[0]["entry"]
+        assert undone["command"] == "undo" and undone["theta_after"] == theta0
 
 
 def test_prompt_flood_is_rate_limited_with_a_message(console):
@@ -165,10 +168,14 @@ def test_switching_config_ends_the_record_and_starts_a_new_one(console, tmp_path
         ws.recv(timeout=5)
         ws.send(json.dumps({"type": "switch", "config": "../secret"}))
         assert recv_until(ws, lambda m: m["type"] == "error")["code"] == "bad_config"
-        ws.send(json.dumps({"type": "switch", "config": "navigation_env_b_regex"}))
+        ws.send(json.dumps({"type": "control", "action": "start"}))
+        recv_until(ws, lambda m: m["type"] == "state" and m["frame"] and m["frame"]["step"] >= 2)
+        ws.send(json.dumps({"type": "switch", "config": "navigation_env_b_regex"}))  # during the trial
         hello = recv_until(ws, lambda m: m["type"] == "hello", timeout=60)
         assert hello["config"] == "navigation_env_b_regex" and hello["record"].endswith("rec-2")
-    assert (tmp_path / "rec" / "summary.json").is_file()
+        assert hello["scene"]["name"] == "navigation_env_b_regex" and not hello["chat"] and not hello["trails"]
+    first = json.loads((tmp_path / "rec" / "summary.json").read_text())
+    assert first["complete"] and first["trials"][0]["steps"] >= 2
 
 
 def test_the_page_and_its_assets_ship_inside_the_package():
