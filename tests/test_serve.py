@@ -11,11 +11,10 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("fastapi", reason="chatmpc[web] is part of the test environment")
-from websockets.exceptions import InvalidStatus  # noqa: E402
-from websockets.sync.client import connect  # noqa: E402
+from websockets.exceptions import InvalidStatus  # the web extra is part of the test environment
+from websockets.sync.client import connect
 
-from chatmpc_core import serve  # noqa: E402
+from chatmpc_core import serve
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
