@@ -112,6 +112,7 @@ class Hub(RunListener):
             del self.trails[:-50]
             self.outbox.append({"type": "trial_start", "trial": int(trial), "theta": jsonable(theta)})
             self.run_state = "running"
+            self._interval_ema = None  # the step rate is this trial's
 
     def on_step(self, frame) -> None:
         pos = frame.position
