@@ -61,6 +61,17 @@ def guarded(command):
     return wrapper
 
 
+def trial_line(t: dict) -> str:
+    """One trial's outcome on one line (the record's ``trial_end`` event or summary entry)."""
+    dist = ", ".join(f"{k} {v:.2f} m" for k, v in t.get("min_clearance", {}).items())
+    return (
+        f"trial {t['index']}: {'reached the goal' if t['reached_goal'] else 'did not reach the goal'}"
+        f"{', COLLIDED with ' + ', '.join(t['collided_with']) if t['collided'] else ''}"
+        f" in {t['steps']} steps; closest to the edge of {dist}; solve {t['solve_time_ms']['median']:.2f} ms median"
+        f"{'; ERROR: ' + t['error'] if t.get('error') else ''}"
+    )
+
+
 def _default_out(name: str) -> Path:
     return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
@@ -88,7 +99,8 @@ def _execute(exp, out: Path, quiet: bool) -> dict:
     from chatmpc_core.runtime import RunListener
     from chatmpc_core.session import run_session
 
-    console = Console(stderr=True)
+    # soft_wrap: one line per trial even when stderr is not a terminal (rich wraps at 80 there)
+    console = Console(stderr=True, soft_wrap=True)
     console.print(f"[bold]{exp.config.name}[/]: writing the record to {out}")
     progress = Progress(
         TextColumn("trial {task.fields[trial]}"), BarColumn(), MofNCompleteColumn(),
@@ -102,13 +114,7 @@ def _execute(exp, out: Path, quiet: bool) -> dict:
     class TrialLines(RunListener):
         def on_trial_end(self, t: dict) -> None:
             progress.reset(task, total=exp.config.runtime.max_steps)
-            dist = ", ".join(f"{k} {v:.2f} m" for k, v in t["min_clearance"].items())
-            console.print(
-                f"trial {t['index']}: {'reached the goal' if t['reached_goal'] else 'did not reach the goal'}"
-                f"{', COLLIDED with ' + ', '.join(t['collided_with']) if t['collided'] else ''}"
-                f" in {t['steps']} steps; closest to the edge of {dist}; solve {t['solve_time_ms']['median']:.2f} ms median"
-                f"{'; ERROR: ' + t['error'] if t['error'] else ''}"
-            )
+            console.print(trial_line(t), highlight=False, markup=False)
 
     with progress:
         summary = run_session(exp, out, listener=TrialLines(), progress=advance)
@@ -210,17 +216,67 @@ def chat(
     config: Path = typer.Argument(..., help="Experiment YAML file."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/NAME-TIME)."),
     overrides: Optional[List[str]] = SetOption,
+    live: bool = typer.Option(
+        False, "--live", help="Run trials in real time and take what you type while they run (driving)."
+    ),
 ):
-    """Talk to the controller between trials (the console user); 'quit' to stop."""
+    """Talk to the controller at the terminal; each reply prints at once. Enter runs the next trial, 'quit' stops."""
+    from chatmpc_core.chat import NO_USER, terminal_chat
     from chatmpc_core.experiment import load_experiment
 
-    sets = list(overrides or [])
+
+    sets = [NO_USER, *(overrides or [])]  # the person is the user: the config's says nothing
     if not any(s.startswith("runtime.trials=") for s in sets):
         sets.append("runtime.trials=1000")
-    exp = load_experiment(config, sets, user_type="console")
-    names = ", ".join(f"θ_{k} = {v:g}" for k, v in exp.interpreter.theta.items())
-    typer.echo(f"{exp.config.name}: {names}. Say e.g. what you would like it to do differently.")
-    _execute(exp, out or _default_out(exp.config.name), quiet=True)
+    if live and not any(s.startswith("runtime.realtime=") for s in sets):
+        sets.append("runtime.realtime=true")
+    exp = load_experiment(config, sets)
+    terminal_chat(exp, out or _default_out(exp.config.name), live=live, echo=typer.echo)
+
+
+@app.command()
+@guarded
+def serve(
+    config: Path = typer.Argument(..., help="Experiment YAML file; sibling configs in its folder can be switched to."),
+    host: str = typer.Option("127.0.0.1", "--host", help="Address to bind; any but loopback requires a token."),
+    port: int = typer.Option(8765, "--port", min=0, max=65535, help="TCP port."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Record folder (default runs/NAME-TIME); a switch adds -2, -3..."),
+    overrides: Optional[List[str]] = SetOption,
+    token: Optional[str] = typer.Option(None, "--token", help="Access token (default: generated when not on loopback)."),
+    open_browser: bool = typer.Option(False, "--open", help="Open the page in the default browser."),
+):
+    """Run the experiment in real time and serve the live console (a page) on it."""
+    from chatmpc_core.errors import ConfigError
+
+    try:
+        from chatmpc_core import serve as served_mod
+        import fastapi, uvicorn, websockets  # noqa: F401
+    except ImportError as exc:
+        raise ConfigError(f"chatmpc serve needs the web extra ({exc.name} is missing): pip install 'chatmpc[web]'") from None
+    if token is not None and len(token) < 8:
+        raise ConfigError("--token: use at least 8 characters")
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind((host, port))
+    except OSError as exc:
+        raise ConfigError(f"--host {host} --port {port}: cannot listen there ({exc.strerror}); "
+                          "choose another --port") from None
+    served = served_mod.build(config, host=host, port=port, out=out, overrides=overrides, token=token)
+    typer.echo(f"{served.manager.hub.scene.get('name')}: live console on {served.url}")
+    typer.echo(f"record: {served.records[-1]} (Ctrl-C ends the session and completes the record)")
+    if open_browser:
+        import webbrowser
+
+        webbrowser.open(served.url)
+    try:
+        served.server.run()
+    finally:
+        served.manager.stop()
+        for path in served.records:
+            typer.echo(f"record: {path}")
 
 
 @app.command()
