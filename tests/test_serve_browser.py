@@ -11,6 +11,7 @@ import base64
 import os
 import shutil
 import socket
+import tempfile
 import time
 from pathlib import Path
 
@@ -20,8 +21,11 @@ from chatmpc_core import serve
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
-SCREENSHOT = ROOT / "docs" / "images" / "console.png"
-SCREENSHOT_DRIVING = ROOT / "docs" / "images" / "console_driving.png"
+# Screenshots go to CHATMPC_SCREENSHOTS (set it to docs/images to refresh the README's), else to
+# a temporary folder: a test run never writes into the checkout.
+_SHOTS = Path(os.environ.get("CHATMPC_SCREENSHOTS") or tempfile.mkdtemp(prefix="chatmpc-shots-"))
+SCREENSHOT = _SHOTS / "console.png"
+SCREENSHOT_DRIVING = _SHOTS / "console_driving.png"
 CHROMIUM = os.environ.get("CHATMPC_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = os.environ.get("CHATMPC_CHROMEDRIVER") or shutil.which("chromedriver") or "/usr/bin/chromedriver"
 
