@@ -211,7 +211,7 @@ def load_raw(path: str | Path, _chain: tuple[Path, ...] = ()) -> RawConfig:
         raise ConfigError(Problem("must be a path or a list of paths", str(path), line, "extends"))
     merged = RawConfig({}, {}, [])
     for parent in parent_list:
-        base = load_raw(path.parent / parent, (*_chain, path))
+        base = load_raw(resolve_config_path(path.parent, parent), (*_chain, path))
         merged.data = merge(merged.data, base.data)
         merged.locations.update(base.locations)
         merged.files = [*merged.files, *base.files]
@@ -219,6 +219,14 @@ def load_raw(path: str | Path, _chain: tuple[Path, ...] = ()) -> RawConfig:
     merged.locations.update(locations)
     merged.files = [path, *merged.files]
     return merged
+
+
+def resolve_config_path(folder: Path, name: str) -> Path:
+    """Where ``extends: NAME`` in a file of ``folder`` points: ``chatmpc:FILE`` is a bundled
+    config (installed with the package), anything else is relative to ``folder``."""
+    from chatmpc_core.resources import bundled
+
+    return bundled(name) or folder / name
 
 
 def merge(base: Any, override: Any) -> Any:

@@ -6,7 +6,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from chatmpc_core.config import ExperimentConfig, RawConfig, load_config, validate_params
+from chatmpc_core.builder import ComponentBuilder
+from chatmpc_core.config import ExperimentConfig, RawConfig, load_config
 from chatmpc_core.errors import ComponentError, ConfigError
 from chatmpc_core.interfaces import (
     Context,
@@ -52,42 +53,38 @@ def environment_of(config: ExperimentConfig) -> Environment:
 
 
 class Builder:
-    """Builds components one by one, turning their errors into located config problems."""
+    """Builds an experiment's components one by one with one :class:`ComponentBuilder`, turning
+    their errors into located config problems; the context hands the builder on to components
+    that build components."""
 
-    def __init__(self, config: ExperimentConfig, raw: RawConfig, registry: Registry) -> None:
+    def __init__(
+        self, config: ExperimentConfig, raw: RawConfig, registry: Registry,
+        components: ComponentBuilder | None = None,
+    ) -> None:
         self.config, self.raw, self.registry = config, raw, registry
+        self.components = components or ComponentBuilder(registry)
         self.context = Context(
             environment=environment_of(config),
             seed=config.seed,
             base_dirs=tuple(dict.fromkeys(f.parent for f in raw.files)),
-            extras={"registry": registry},
+            builder=self.components,
         )
+        self.built: dict[str, Any] = {}
 
     def build(self, kind: str, block_name: str | None = None, **overrides: Any):
         block_name = block_name or kind
-        block = getattr(self.config, block_name)
-        try:
-            entry = self.registry.get(kind, block.type)
-        except KeyError as exc:
-            raise ConfigError(self.raw.problem((block_name, "type"), exc.args[0])) from None
-        params = validate_params(self.raw, block_name, entry.cls, {"context": self.context})
-        try:
-            return entry.cls(params, self.context, **overrides)
-        except ConfigError:
-            raise
-        except ComponentError as exc:
-            path = (block_name, *exc.field.split(".")) if exc.field else (block_name,)
-            raise ConfigError(self.raw.problem(path, str(exc))) from None
-        except ImportError as exc:
-            raise ConfigError(
-                self.raw.problem(
-                    (block_name, "type"),
-                    f"{kind} {block.type!r} needs a package that is not installed ({exc}); "
-                    "install the bundled plugins' dependencies with: pip install 'chatmpc[all]'",
-                )
-            ) from None
-        except (ValueError, TypeError, FileNotFoundError) as exc:
-            raise ConfigError(self.raw.problem((block_name,), f"{kind} {block.type!r}: {exc}")) from None
+        block = dict(self.raw.data.get(block_name) or {"type": getattr(self.config, block_name).type})
+        component = self.components.build(
+            kind, block, self.context, where=self.raw, path=(block_name,), built=self.built, **overrides
+        )
+        self.built[kind] = component
+        return component
+
+    def check_requires(self) -> None:
+        """The capabilities components require of components built after them."""
+        for kind, component in self.built.items():
+            entry = self.components.entry(kind, getattr(self.config, kind).type)
+            self.components.check_requires(entry, self.built, self.raw, (kind,))
 
 
 def build(
@@ -95,13 +92,16 @@ def build(
     raw: RawConfig,
     registry: Registry | None = None,
     user_type: str | None = None,
+    components: ComponentBuilder | None = None,
 ) -> Experiment:
-    """Build every component. ``user_type`` replaces the config's user (``chat`` uses console)."""
-    registry = registry or load_registry()
+    """Build every component. ``user_type`` replaces the config's user (``chat`` uses console).
+
+    ``components`` reuses a builder (and its registry) across experiments, as sweeps do."""
+    registry = registry or (components.registry if components else load_registry())
     if user_type is not None and config.user.type != user_type:
         config = config.model_copy(update={"user": config.user.model_construct(type=user_type)})
         raw = replace(raw, data={**raw.data, "user": {"type": user_type}})
-    b = Builder(config, raw, registry)
+    b = Builder(config, raw, registry, components)
     plant = b.build("plant")
     b.context.plant = plant
     controller = b.build("controller")
@@ -112,6 +112,7 @@ def build(
     extractor = b.build("extractor")
     updater = b.build("updater")
     user = b.build("user")
+    b.check_requires()
     try:
         interpreter = Interpreter(extractor, updater, b.context.parameters)
     except ComponentError as exc:
@@ -125,7 +126,8 @@ def load_experiment(
     overrides: list[str] | None = None,
     registry: Registry | None = None,
     user_type: str | None = None,
+    components: ComponentBuilder | None = None,
 ) -> Experiment:
     config, raw = load_config(path, overrides)
-    return build(config, raw, registry, user_type)
+    return build(config, raw, registry, user_type, components)
 

@@ -12,7 +12,7 @@ import zlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import Any, ClassVar, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -25,9 +25,14 @@ class Params(BaseModel):
 
 
 class Component:
-    """Base of all components: holds the validated parameters."""
+    """Base of all components: holds the validated parameters.
+
+    ``requires`` maps the kind of another component of the experiment (``"plant"``, ...) to the
+    capability protocol it must satisfy (e.g. ``{"plant": LinearModelPlant}``); the builder checks
+    it before this component is constructed and names both components when it does not hold."""
 
     Params: ClassVar[type[Params]] = Params
+    requires: ClassVar[Mapping[str, type]] = {}
 
     def __init__(self, params: Params, context: "Context") -> None:
         self.params = params
@@ -238,6 +243,69 @@ class User(Component, ABC):
         """The interpreter's answer to the user's last prompt."""
 
 
+# --- capabilities: what a component may require of another (``Component.requires``) ----------------
+#
+# Each is a protocol: a component has the capability when it has these members; nothing needs to
+# inherit from them. The first line of each docstring is how errors name the capability.
+
+
+@runtime_checkable
+class LinearModelPlant(Protocol):
+    """a plant with a linear model (``linear_model() -> (A, B)``, the position in the first two states)
+
+    x(k+1) = A x(k) + B u(k) exactly, with the same Δt as the plant's ``dt``."""
+
+    def linear_model(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
+class KinematicModelPlant(Protocol):
+    """a plant with a kinematic model (``kinematic_model()`` with ``dt``, ``wheelbase``, ``steer_bound``)
+
+    A car-like plant: the state is [x, y, heading ψ, speed v], the input the steering angle δ."""
+
+    def kinematic_model(self) -> Any: ...
+
+
+@runtime_checkable
+class ThetaUser(Protocol):
+    """a user that knows the θ it wants (``set_theta(θ)``, ``satisfied()``)
+
+    Such a user can be run without a plant: told θ, it says what it wants changed."""
+
+    def set_theta(self, theta: Theta) -> None: ...
+
+    def satisfied(self) -> bool: ...
+
+
+@runtime_checkable
+class ExplainingUser(Protocol):
+    """a user that says which marker it means (``meant``, ``utterances``, ``log``)
+
+    ``meant``: the marker of its last round (None when silent); ``utterances``: that round's
+    (sentence, one-hot marker) pairs; ``log``: every such pair so far."""
+
+    meant: dict[str, int] | None
+    utterances: list[tuple[str, dict[str, int]]]
+    log: list[tuple[str, dict[str, int]]]
+
+
+@runtime_checkable
+class VectorisableUser(ThetaUser, ExplainingUser, Protocol):
+    """a simulated user that can be vectorised (``batch_rule``: the engine rule that reproduces it)
+
+    The sweep's vectorised engine runs many such users at once with the rule the class names
+    (declared on the class itself; a subclass that changes what is said must declare it again)."""
+
+    batch_rule: str
+
+
+def capability_text(protocol: type) -> str:
+    """How errors name a capability: the first line of its docstring."""
+    doc = (protocol.__doc__ or protocol.__name__).strip()
+    return doc.splitlines()[0]
+
+
 # --- build context -------------------------------------------------------------------------------
 
 
@@ -250,11 +318,40 @@ class Context:
     base_dirs: tuple[Path, ...] = ()
     """Folders relative paths in the config are looked up in (the config file's first)."""
     plant: Plant | None = None
+    """The experiment's plant, once built (controllers and users are built after it)."""
     parameters: tuple[ParameterSpec, ...] = ()
+    """The controller's θ specs, once it is built (extractors, updaters and users see them)."""
     extras: dict[str, Any] = field(default_factory=dict)
+    builder: Any = None
+    """The :class:`~chatmpc_core.builder.ComponentBuilder` that builds this experiment's
+    components; None: the process's default (components built by hand, in tests)."""
+
+    def component_builder(self):
+        if self.builder is not None:
+            return self.builder
+        from chatmpc_core.builder import default_builder
+
+        return default_builder()
+
+    def entry(self, kind: str, type_name: str):
+        """The registry entry of ``type_name`` (``name`` or ``name@distribution``); KeyError
+        with a message listing what exists."""
+        return self.component_builder().entry(kind, type_name)
+
+    def build(self, kind: str, block: Mapping[str, Any], field: str | None = None, **overrides: Any):
+        """Build a component a component needs (e.g. an extractor's language-model backend)
+        from its block ``{type: NAME, ...}``, which sits at ``field`` of this component's block.
+        The config's faults are raised as ComponentError at ``field.…``, the plugin's own as
+        PluginError."""
+        path = ("", *field.split(".")) if field else ("",)
+        return self.component_builder().build(kind, block, self, path=path, **overrides)
 
     def resolve(self, path: str | Path) -> Path:
         """A path from the config, relative to the config file that named it."""
+        from chatmpc_core.resources import bundled
+
+        if bundled(path) is not None:
+            return bundled(path)
         p = Path(path).expanduser()
         if p.is_absolute():
             return p

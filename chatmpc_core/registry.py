@@ -1,9 +1,17 @@
-"""Find components through the ``chatmpc`` entry-point group, isolating broken plugins."""
+"""Find components through the ``chatmpc`` entry-point group, isolating broken plugins.
+
+Everything a plugin could get wrong without noticing is reported as a :class:`Failure` of that
+plugin, by name and distribution, instead of silently doing nothing: a hook name that is not a
+hook (``register_plant``), a hook function without ``@hookimpl``, a hook that registers nothing,
+a class that is not a component of its kind, a ``Params`` model that lets unknown fields pass.
+Two distributions registering the same name is a clash: using the bare name is an error that
+names both, and ``name@distribution`` chooses one.
+"""
 
 from __future__ import annotations
 
+import difflib
 import os
-import sys
 from dataclasses import dataclass, field
 from importlib.metadata import EntryPoint, entry_points
 from types import ModuleType
@@ -23,6 +31,23 @@ KINDS: dict[str, str] = {
     "user": "register_users",
     "llm_backend": "register_llm_backends",
 }
+HOOKS = set(KINDS.values())
+
+# Plugins registered by ``chatmpc_core.testing`` (without installing them): (name, module).
+TEST_PLUGINS: list[tuple[str, object]] = []
+
+
+def _bases() -> dict[str, type]:
+    from chatmpc_core import interfaces, llm
+
+    return {
+        "plant": interfaces.Plant,
+        "controller": interfaces.Controller,
+        "extractor": interfaces.IntentExtractor,
+        "updater": interfaces.ParameterUpdater,
+        "user": interfaces.User,
+        "llm_backend": llm.LLMBackend,
+    }
 
 
 @dataclass(frozen=True)
@@ -33,6 +58,17 @@ class Entry:
     plugin: str
     distribution: str
 
+    @property
+    def qualified(self) -> str:
+        """``name@distribution``: how a config names this entry when the name clashes."""
+        return f"{self.name}@{self.distribution}"
+
+    @property
+    def summary(self) -> str:
+        """The first line of the class's own docstring ('' when it has none)."""
+        doc = vars(self.cls).get("__doc__") or ""
+        return next((line.strip() for line in doc.strip().splitlines() if line.strip()), "")
+
 
 @dataclass(frozen=True)
 class Failure:
@@ -41,25 +77,104 @@ class Failure:
     reason: str
 
 
+def _norm(dist: str) -> str:
+    return dist.lower().replace("_", "-").replace(".", "-")
+
+
 @dataclass
 class Registry:
     entries: dict[str, dict[str, Entry]] = field(default_factory=lambda: {k: {} for k in KINDS})
+    """Names registered once, by kind."""
+    clashes: dict[str, dict[str, list[Entry]]] = field(default_factory=lambda: {k: {} for k in KINDS})
+    """Names registered by more than one plugin: usable only as ``name@distribution``."""
     failures: list[Failure] = field(default_factory=list)
 
     def get(self, kind: str, name: str) -> Entry:
-        """The entry for ``name``; KeyError with a message listing what exists."""
-        try:
-            return self.entries[kind][name]
-        except KeyError:
-            known = ", ".join(sorted(self.entries.get(kind, {}))) or "none"
-            hint = ""
-            if self.failures:
-                failed = ", ".join(f.plugin for f in self.failures)
-                hint = f" (plugins that failed to load: {failed})"
-            raise KeyError(f"unknown {kind} {name!r}; registered: {known}{hint}") from None
+        """The entry for ``name`` or ``name@distribution``; KeyError with a message that lists
+        what exists (or, for a clash, who registered the name and how to choose)."""
+        if kind not in self.entries:
+            raise KeyError(f"unknown kind of component {kind!r}; kinds: {', '.join(KINDS)}")
+        base, _, dist = name.partition("@")
+        candidates = self.clashes[kind].get(base) or (
+            [self.entries[kind][base]] if base in self.entries[kind] else []
+        )
+        if dist:
+            chosen = [e for e in candidates if _norm(dist) in (_norm(e.distribution), _norm(e.plugin))]
+            if len(chosen) == 1:
+                return chosen[0]
+            if candidates:
+                have = ", ".join(e.qualified for e in candidates)
+                raise KeyError(f"no {kind} {base!r} from {dist!r}; registered: {have}")
+        elif len(candidates) == 1:
+            return candidates[0]
+        elif candidates:
+            who = " and ".join(f"{e.distribution!r} (plugin {e.plugin!r})" for e in candidates)
+            choose = " or ".join(f"type: {e.qualified}" for e in candidates)
+            raise KeyError(f"{kind} {base!r} is registered by {who}; choose one: {choose}")
+        known = ", ".join(self.names(kind)) or "none"
+        hint = ""
+        if self.failures:
+            failed = "; ".join(f"{f.plugin} ({f.reason})" for f in self.failures)
+            hint = f" (plugins that failed to load: {failed})"
+        raise KeyError(f"unknown {kind} {name!r}; registered: {known}{hint}") from None
 
     def names(self, kind: str) -> list[str]:
-        return sorted(self.entries[kind])
+        return sorted({*self.entries[kind], *self.clashes[kind]})
+
+    def all(self) -> list[Entry]:
+        """Every entry, clashing ones included, by kind then name."""
+        out = []
+        for kind in KINDS:
+            out += sorted(self.entries[kind].values(), key=lambda e: e.name)
+            for name in sorted(self.clashes[kind]):
+                out += self.clashes[kind][name]
+        return out
+
+    def find(self, type_name: str) -> list[Entry]:
+        """Entries matching ``kind/name``, ``name`` or ``name@distribution`` (any kind)."""
+        kind, _, name = type_name.rpartition("/")
+        kinds = [kind] if kind else list(KINDS)
+        out = []
+        for k in kinds:
+            if k not in KINDS:
+                continue
+            try:
+                out.append(self.get(k, name))
+            except KeyError:
+                base = name.partition("@")[0]
+                if "@" not in name:
+                    out += self.clashes[k].get(base, [])
+        return out
+
+    def _add(self, entry: Entry) -> None:
+        kind, name = entry.kind, entry.name
+        if name in self.clashes[kind]:
+            self.clashes[kind][name].append(entry)
+        elif name in self.entries[kind]:
+            self.clashes[kind][name] = [self.entries[kind].pop(name), entry]
+        else:
+            self.entries[kind][name] = entry
+
+
+# Module name → (plugin, distribution) of every plugin loaded in this process, so that a failure
+# can be attributed to the plugin whose code raised it (see :func:`owner_of`).
+_MODULES: dict[str, tuple[str, str]] = {}
+_CLASSES: dict[type, Entry] = {}
+
+
+def owner_of(module_name: str, obj: object = None) -> tuple[str, str, str | None] | None:
+    """(plugin, distribution, component) of a loaded plugin's code, if ``module_name`` is one's."""
+    if obj is not None:
+        for cls in type(obj).__mro__:
+            if cls in _CLASSES:
+                e = _CLASSES[cls]
+                return e.plugin, e.distribution, f"{e.kind} {e.name!r}"
+    parts = module_name.split(".")
+    for i in range(len(parts), 0, -1):
+        hit = _MODULES.get(".".join(parts[:i]))
+        if hit:
+            return (*hit, None)
+    return None
 
 
 def _distribution(ep: EntryPoint) -> str:
@@ -80,7 +195,7 @@ def load_registry(extra_plugins: tuple[tuple[str, ModuleType | object], ...] = (
 
     A plugin whose import or registration fails is recorded in ``failures`` with the reason, and
     every other plugin keeps working. ``extra_plugins`` (name, module) are registered as well, as
-    tests do with fakes.
+    tests do with fakes (see also :mod:`chatmpc_core.testing`).
     """
     registry = Registry()
     pm = pluggy.PluginManager(ENTRY_POINT_GROUP)
@@ -94,47 +209,118 @@ def load_registry(extra_plugins: tuple[tuple[str, ModuleType | object], ...] = (
             continue
         seen.add(ep.name)
         dist = _distribution(ep)
+        _MODULES.setdefault(ep.module, (ep.name, dist))
         try:
             module = ep.load()
-            pm.register(module, name=ep.name)
         except Exception as exc:  # a broken plugin must not take the others down
             registry.failures.append(Failure(ep.name, dist, f"import failed: {_reason(exc)}"))
             continue
-        plugins.append((ep.name, dist, module))
-    for name, module in extra_plugins:
-        pm.register(module, name=name)
-        plugins.append((name, getattr(module, "__name__", name), module))
+        if _add_plugin(pm, registry, ep.name, dist, module):
+            plugins.append((ep.name, dist, module))
+    for name, module in (*extra_plugins, *TEST_PLUGINS):
+        dist = getattr(module, "__chatmpc_distribution__", None) or getattr(module, "__name__", name)
+        _MODULES.setdefault(getattr(module, "__name__", name), (name, dist))
+        if _add_plugin(pm, registry, name, dist, module):
+            plugins.append((name, dist, module))
+
+    # Hook implementations whose name is no hook (a misspelling such as ``register_plant``).
+    while True:
+        try:
+            pm.check_pending()
+            break
+        except pluggy.PluginValidationError as exc:
+            name = pm.get_name(exc.plugin) or "?"
+            bad = [n for n in dir(exc.plugin) if n not in HOOKS and pm.parse_hookimpl_opts(exc.plugin, n)]
+            dist = next((d for p, d, _ in plugins if p == name), "?")
+            registry.failures.append(
+                Failure(name, dist, "; ".join(_not_a_hook(n, marked=True) for n in bad) or str(exc))
+            )
+            pm.unregister(exc.plugin)
+            plugins = [p for p in plugins if p[2] is not exc.plugin]
 
     for plugin_name, dist, module in plugins:
         for kind, hook_name in KINDS.items():
             for impl in getattr(pm.hook, hook_name).get_hookimpls():
                 if impl.plugin is not module:
                     continue
+                count = [0]
                 try:
-                    impl.function(register=_registrar(registry, kind, plugin_name, dist))
+                    impl.function(register=_registrar(registry, kind, plugin_name, dist, count))
                 except Exception as exc:
                     registry.failures.append(
                         Failure(plugin_name, dist, f"{hook_name} failed: {_reason(exc)}")
                     )
+                    continue
+                if count[0] == 0:
+                    registry.failures.append(Failure(
+                        plugin_name, dist,
+                        f"{hook_name} registered nothing (call register(name, cls) for each {kind})",
+                    ))
+    for entry in registry.all():
+        _CLASSES.setdefault(entry.cls, entry)
     return registry
 
 
-def _registrar(registry: Registry, kind: str, plugin: str, dist: str):
+def _add_plugin(pm: pluggy.PluginManager, registry: Registry, name: str, dist: str, module) -> bool:
+    """Register ``module`` with pluggy, reporting hook functions pluggy would silently ignore."""
+    problems = []
+    for attr in dir(module):
+        if attr.startswith("_") or not callable(getattr(module, attr, None)):
+            continue
+        if pm.parse_hookimpl_opts(module, attr) is not None:
+            continue
+        if attr in HOOKS:
+            problems.append(f"{attr} is not marked @hookimpl (from chatmpc_core import hookimpl), so it is never called")
+        elif attr.startswith("register") and isinstance(getattr(module, attr), type(_add_plugin)):
+            if difflib.get_close_matches(attr, HOOKS, n=1, cutoff=0.8):
+                problems.append(_not_a_hook(attr, marked=False))
+    try:
+        pm.register(module, name=name)
+    except Exception as exc:  # a hookimpl whose arguments do not match its hookspec
+        registry.failures.append(Failure(name, dist, f"invalid hook: {_reason(exc)}"))
+        return False
+    if problems:
+        registry.failures.append(Failure(name, dist, "; ".join(problems)))
+    elif not pm.get_hookcallers(module):
+        registry.failures.append(Failure(name, dist, f"implements no chatmpc hook (hooks: {', '.join(sorted(HOOKS))})"))
+    return True
+
+
+def _not_a_hook(attr: str, marked: bool) -> str:
+    close = difflib.get_close_matches(attr, HOOKS, n=1, cutoff=0.6)
+    hint = f"; did you mean {close[0]}?" if close else f" (hooks: {', '.join(sorted(HOOKS))})"
+    what = "is marked @hookimpl but is" if marked else "is"
+    return f"{attr} {what} not a chatmpc hook{hint}"
+
+
+def _registrar(registry: Registry, kind: str, plugin: str, dist: str, count: list[int]):
     def register(name: str, cls: type) -> None:
-        if not isinstance(name, str) or not name:
-            raise ValueError(f"a {kind} name must be a non-empty string, got {name!r}")
-        if not hasattr(cls, "Params"):
-            raise TypeError(f"{kind} {name!r}: {cls!r} has no Params model")
-        if name in registry.entries[kind]:
-            other = registry.entries[kind][name]
-            print(
-                f"chatmpc: {kind} {name!r} from plugin {plugin!r} replaces the one from "
-                f"{other.plugin!r}",
-                file=sys.stderr,
-            )
-        registry.entries[kind][name] = Entry(kind, name, cls, plugin, dist)
+        count[0] += 1
+        problem = _check(kind, name, cls)
+        if problem:
+            registry.failures.append(Failure(plugin, dist, f"{kind} {name!r} not registered: {problem}"))
+            return
+        registry._add(Entry(kind, name, cls, plugin, dist))
 
     return register
+
+
+def _check(kind: str, name: object, cls: object) -> str | None:
+    """Why ``cls`` cannot be registered as a ``kind`` called ``name`` (None: it can)."""
+    from chatmpc_core.interfaces import Params
+
+    if not isinstance(name, str) or not name or "@" in name or "/" in name:
+        return f"a name must be a non-empty string without '@' or '/', got {name!r}"
+    base = _bases()[kind]
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        return f"{cls!r} is not a subclass of {base.__module__.split('.')[0]}.{base.__name__}"
+    params = getattr(cls, "Params", None)
+    if not (isinstance(params, type) and issubclass(params, Params)):
+        return f"its Params model {params!r} does not derive from chatmpc_core.Params"
+    if params.model_config.get("extra") != "forbid":
+        return (f"its Params model {params.__name__} lets unknown fields pass "
+                f"(extra={params.model_config.get('extra')!r}); a misspelt field would be ignored")
+    return None
 
 
 def _reason(exc: BaseException) -> str:

@@ -72,9 +72,9 @@ def _fake_backend_registered(monkeypatch):
             register("fake", Fake)
 
     registry = load_registry(extra_plugins=(("fake_llm", Plugin),))
-    import chatmpc_plugins.extractors.fewshot_llm as module
+    import chatmpc_core.builder as builder
 
-    monkeypatch.setattr(module, "_registry_cache", [registry])
+    monkeypatch.setattr(builder, "_default", [builder.ComponentBuilder(registry)])
     return registry
 
 

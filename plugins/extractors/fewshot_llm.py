@@ -22,7 +22,6 @@ from __future__ import annotations
 import concurrent.futures
 import math
 import re
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Sequence
@@ -31,7 +30,7 @@ import numpy as np
 from pydantic import Field, ValidationError, ValidationInfo, field_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
+from chatmpc_core import Context, Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.errors import ComponentError
 from chatmpc_core.intents import IntentSpec, describe, load_intents, understood
 from chatmpc_core.llm import LLMBackend, LLMError, LLMTimeout
@@ -49,23 +48,6 @@ DEFAULT_NONE_EXAMPLES = (
 DEFAULT_INSTRUCTION = (
     "Messages a user said to a robot's controller, each with its intent. The intents are:"
 )
-
-_registry_cache: list = []
-_registry_lock = threading.Lock()
-
-
-def backend_registry(context: Any):
-    """The registry the backend is looked up in: the builder's if it hands one over in
-    ``context.extras['registry']``, else one loaded once per process (about a second)."""
-    extras = getattr(context, "extras", None) or {}
-    if extras.get("registry") is not None:
-        return extras["registry"]
-    with _registry_lock:
-        if not _registry_cache:
-            from chatmpc_core.registry import load_registry
-
-            _registry_cache.append(load_registry())
-        return _registry_cache[0]
 
 
 def _error(loc: tuple, message: str, value: Any) -> ValidationError:
@@ -140,10 +122,9 @@ class FewShotParams(Params):
         name = block.get("type")
         if not isinstance(name, str) or not name:
             raise _error(("type",), "name the llm_backend, e.g. type: transformers", name)
-        context = (info.context or {}).get("context")
-        registry = backend_registry(context)
+        context = (info.context or {}).get("context") or Context()
         try:
-            entry = registry.get("llm_backend", name)
+            entry = context.entry("llm_backend", name)
         except KeyError as exc:
             raise _error(("type",), exc.args[0], name) from None
         rest = {k: v for k, v in block.items() if k != "type"}
@@ -256,13 +237,7 @@ class FewShotLLMExtractor(IntentExtractor):
     # --- building --------------------------------------------------------------------------------
 
     def _backend(self) -> LLMBackend:
-        block = dict(self.params.backend)
-        entry = backend_registry(self.context).get("llm_backend", block.pop("type"))
-        params = entry.cls.Params.model_validate(block, context={"context": self.context})
-        try:
-            return entry.cls(params, self.context)
-        except ComponentError as exc:
-            raise ComponentError(str(exc), f"backend.{exc.field}" if exc.field else "backend") from None
+        return self.context.build("llm_backend", self.params.backend, field="backend")
 
     def _retriever(self):
         p = self.params

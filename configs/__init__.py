@@ -1,0 +1,1 @@
+"""The bundled experiment configs, intents and templates (``chatmpc:NAME`` in configs)."""
