@@ -8,9 +8,14 @@ from importlib import import_module
 
 __version__ = "0.1.0"
 
+# The plugin API: everything a plugin needs, by the module that defines it (docs/plugins.md).
 _EXPORTS = {
     "hookimpl": "chatmpc_core.hookspecs",
-    "LLMBackend": "chatmpc_core.llm",
+    **{name: "chatmpc_core.llm" for name in ("LLMBackend", "LLMError", "LLMTimeout")},
+    **{name: "chatmpc_core.errors" for name in ("ComponentError", "ConfigError", "PluginError", "Problem")},
+    **{name: "chatmpc_core.intents" for name in ("IntentSpec", "load_intents", "understood")},
+    **{name: "chatmpc_core.updating" for name in ("LogStepMixin", "SignStepParams", "SignStepUpdater")},
+    **{name: "chatmpc_core.builder" for name in ("ComponentBuilder",)},
     **{
         name: "chatmpc_core.interfaces"
         for name in (
@@ -19,8 +24,11 @@ _EXPORTS = {
             "Context",
             "Controller",
             "Environment",
+            "ExplainingUser",
             "Intent",
             "IntentExtractor",
+            "KinematicModelPlant",
+            "LinearModelPlant",
             "Marker",
             "Obstacle",
             "Observation",
@@ -29,8 +37,10 @@ _EXPORTS = {
             "Params",
             "Plant",
             "Theta",
+            "ThetaUser",
             "UpdaterState",
             "User",
+            "VectorisableUser",
         )
     },
 }

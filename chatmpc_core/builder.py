@@ -47,6 +47,11 @@ class ComponentBuilder:
         try:
             return self.registry.get(kind, type_name)
         except KeyError as exc:
+            base = type_name.partition("@")[0]
+            failed = [f for f in self.registry.failures if f.plugin == base]
+            if failed:  # the plugin of that name is installed but broken: not the config's fault
+                f = failed[0]
+                raise PluginError(kind, base, f.distribution, "load", f.reason) from None
             if where is None:
                 raise
             raise ConfigError(where.problem((*path, "type"), exc.args[0])) from None
@@ -162,6 +167,48 @@ def _problems(exc: ValidationError, where: Locator, path: tuple, entry: Entry) -
     return out
 
 
+def describe(entry: Entry) -> dict[str, Any]:
+    """What ``chatmpc describe`` shows of a component: summary, requirements and every field of
+    its Params model with type, default, bounds and description (JSON-ready)."""
+    from pydantic_core import PydanticUndefined, to_jsonable_python
+
+    fields = []
+    for name, info in entry.cls.Params.model_fields.items():
+        if info.default_factory is not None:
+            default, required = info.default_factory(), False
+        else:
+            default, required = info.default, info.default is PydanticUndefined
+        bounds = {}
+        for meta in info.metadata:
+            for key in ("gt", "ge", "lt", "le", "min_length", "max_length", "multiple_of"):
+                value = getattr(meta, key, None)
+                if value is not None:
+                    bounds[key] = value
+        fields.append({
+            "name": name,
+            "type": _type_name(info.annotation),
+            "required": required,
+            "default": None if required else to_jsonable_python(default, fallback=repr),
+            "bounds": to_jsonable_python(bounds, fallback=repr),
+            "description": info.description or "",
+        })
+    requires = {k: capability_text(p) for k, p in getattr(entry.cls, "requires", {}).items()}
+    return {
+        "kind": entry.kind, "name": entry.name, "plugin": entry.plugin,
+        "distribution": entry.distribution, "class": f"{entry.cls.__module__}.{entry.cls.__qualname__}",
+        "summary": entry.summary, "requires": requires, "fields": fields,
+    }
+
+
+def _type_name(annotation: Any) -> str:
+    if isinstance(annotation, type) and not getattr(annotation, "__args__", None):
+        return annotation.__name__
+    text = str(annotation)
+    for prefix in ("typing.", "pathlib.", "collections.abc."):
+        text = text.replace(prefix, "")
+    return text
+
+
 _default: list[ComponentBuilder] = []
 _lock = threading.Lock()
 
@@ -175,4 +222,4 @@ def default_builder() -> ComponentBuilder:
         return _default[0]
 
 
-__all__ = ["ComponentBuilder", "Locator", "default_builder"]
+__all__ = ["ComponentBuilder", "Locator", "default_builder", "describe"]

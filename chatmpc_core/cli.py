@@ -33,11 +33,13 @@ def _err(text: str) -> None:
 
 
 def guarded(command):
-    """Turn bad input into exit 2 and run failures into exit 1, with a message, no traceback."""
+    """Sort failures by whose fault they are: bad input → exit 2 with file, line and field; a
+    plugin's failure → exit 1 naming the component and its distribution; the core's → exit 1.
+    No traceback unless ``CHATMPC_DEBUG=1``."""
 
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
-        from chatmpc_core.errors import ConfigError
+        from chatmpc_core.errors import ConfigError, PluginError
 
         try:
             return command(*args, **kwargs)
@@ -51,14 +53,69 @@ def guarded(command):
         except KeyboardInterrupt:
             _err("interrupted")
             raise typer.Exit(130) from None
+        except PluginError as exc:
+            _traceback(exc.__cause__ or exc)
+            _err(f"error: a plugin failed: {exc}")
+            _err("  (not a problem of your config: report it to the plugin's authors)")
+            _debug_hint()
+            raise typer.Exit(EXIT_FAILURE) from None
         except Exception as exc:
-            if os.environ.get("CHATMPC_DEBUG"):
-                raise
-            _err(f"error while running: {type(exc).__name__}: {exc}")
-            _err("(set CHATMPC_DEBUG=1 for the traceback)")
+            _traceback(exc)
+            owner = _owner(exc)
+            if owner:
+                plugin, dist, component = owner
+                what = f"{component} from plugin {plugin!r}" if component else f"plugin {plugin!r}"
+                _err(f"error: a plugin failed: {what} (from distribution {dist!r}) raised "
+                     f"{type(exc).__name__}: {exc}")
+                _err("  (not a problem of your config: report it to the plugin's authors)")
+            else:
+                _err(f"error while running: {type(exc).__name__}: {exc}")
+                _err("  (an internal error of chatmpc)")
+            _debug_hint()
             raise typer.Exit(EXIT_FAILURE) from None
 
     return wrapper
+
+
+def _debug() -> bool:
+    return os.environ.get("CHATMPC_DEBUG", "") not in ("", "0")
+
+
+def _traceback(exc: BaseException) -> None:
+    if _debug():
+        import traceback
+
+        _err("".join(traceback.format_exception(type(exc), exc, exc.__traceback__)).rstrip())
+
+
+def _debug_hint() -> None:
+    if not _debug():
+        _err("(set CHATMPC_DEBUG=1 for the traceback)")
+
+
+def _owner(exc: BaseException):
+    """(plugin, distribution, component) of the innermost plugin code the exception went through."""
+    import traceback
+
+    from chatmpc_core.registry import owner_of
+
+    frames = [f for f, _ in traceback.walk_tb(exc.__traceback__)]
+    for frame in reversed(frames):
+        module = frame.f_globals.get("__name__", "")
+        if module.startswith("chatmpc_core"):
+            continue
+        owner = owner_of(module, frame.f_locals.get("self"))
+        if owner:
+            return owner
+    return None
+
+
+def _report_failures(registry) -> None:
+    """Plugins that failed to load, one line each (their tracebacks with CHATMPC_DEBUG=1)."""
+    for f in registry.failures:
+        _err(f"warning: plugin {f.plugin!r} ({f.distribution}) failed to load: {f.reason}")
+        if f.traceback and _debug():
+            _err(f.traceback.rstrip())
 
 
 def _default_out(name: str) -> Path:
@@ -144,23 +201,76 @@ def validate(
 @app.command()
 @guarded
 def plugins(as_json: bool = typer.Option(False, "--json", help="Print JSON.")):
-    """List every registered component by kind, name and distribution."""
+    """List every registered component: kind, name, distribution and summary."""
     from chatmpc_core.registry import load_registry
 
     registry = load_registry()
+    clashing = {(e.kind, e.name) for e in registry.all() if e.name in registry.clashes[e.kind]}
     rows = [
-        {"kind": e.kind, "name": e.name, "plugin": e.plugin, "distribution": e.distribution}
-        for kind in registry.entries
-        for e in sorted(registry.entries[kind].values(), key=lambda e: e.name)
+        {"kind": e.kind, "name": e.name, "plugin": e.plugin, "distribution": e.distribution,
+         "summary": e.summary, **({"clash": True, "use": e.qualified} if (e.kind, e.name) in clashing else {})}
+        for e in registry.all()
     ]
-    failures = [{"plugin": f.plugin, "distribution": f.distribution, "reason": f.reason} for f in registry.failures]
+    failures = [
+        {"plugin": f.plugin, "distribution": f.distribution, "reason": f.reason} for f in registry.failures
+    ]
     if as_json:
-        typer.echo(json.dumps({"components": rows, "failures": failures}, indent=2))
+        typer.echo(json.dumps({"components": rows, "failures": failures}, indent=2, ensure_ascii=False))
+    else:
+        for row in rows:
+            name = row.get("use", row["name"])
+            typer.echo(f"{row['kind']:<11} {name:<20} {row['distribution']:<16} {row['summary']}".rstrip())
+    for kind, names in registry.clashes.items():
+        for name, entries in names.items():
+            who = ", ".join(e.distribution for e in entries)
+            _err(f"warning: {kind} {name!r} is registered by {who}; configs must choose with "
+                 f"type: {name}@DISTRIBUTION")
+    _report_failures(registry)
+
+
+@app.command()
+@guarded
+def describe(
+    component: str = typer.Argument(..., metavar="TYPE", help="A component: NAME, KIND/NAME or NAME@DISTRIBUTION."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+):
+    """Show a component's fields (type, default, bounds, description) from its Params model."""
+    from chatmpc_core.builder import describe as describe_entry
+    from chatmpc_core.errors import ConfigError
+    from chatmpc_core.registry import KINDS, load_registry
+
+    registry = load_registry()
+    found = registry.find(component)
+    if not found:
+        kind = component.rpartition("/")[0]
+        if kind and kind not in KINDS:
+            raise ConfigError(f"{component}: unknown kind {kind!r}; kinds: {', '.join(KINDS)}")
+        known = ", ".join(f"{e.kind}/{e.name}" for e in registry.all())
+        failed = "".join(f"; plugin {f.plugin!r} failed to load: {f.reason}" for f in registry.failures)
+        raise ConfigError(f"{component}: no such component; registered: {known}{failed}")
+    if len(found) > 1:
+        choices = ", ".join(
+            f"{e.kind}/{e.qualified if e.name in registry.clashes[e.kind] else e.name}" for e in found
+        )
+        raise ConfigError(f"{component} names several components; choose one: {choices}")
+    info = describe_entry(found[0])
+    if as_json:
+        typer.echo(json.dumps(info, indent=2, ensure_ascii=False))
         return
-    for row in rows:
-        typer.echo(f"{row['kind']:<11} {row['name']:<20} {row['distribution']}")
-    for f in failures:
-        _err(f"failed to load plugin {f['plugin']!r} ({f['distribution']}): {f['reason']}")
+    typer.echo(f"{info['kind']} {info['name']} (distribution {info['distribution']}, plugin {info['plugin']})")
+    if info["summary"]:
+        typer.echo(f"  {info['summary']}")
+    for kind, text in info["requires"].items():
+        typer.echo(f"  requires: {kind}: {text}")
+    typer.echo("fields:" if info["fields"] else "fields: none")
+    symbols = {"gt": ">", "ge": "≥", "lt": "<", "le": "≤", "min_length": "length ≥", "max_length": "length ≤",
+               "multiple_of": "multiple of"}
+    for f in info["fields"]:
+        default = "required" if f["required"] else f"default {json.dumps(f['default'], ensure_ascii=False)}"
+        bounds = ", ".join(f"{symbols[k]} {v}" for k, v in f["bounds"].items())
+        typer.echo(f"  {f['name']}: {f['type']}; {default}" + (f"; {bounds}" if bounds else ""))
+        if f["description"]:
+            typer.echo(f"      {f['description']}")
 
 
 @app.command()

@@ -67,6 +67,6 @@ class PluginError(Exception):
     ) -> None:
         self.kind, self.name, self.distribution, self.stage = kind, name, distribution, stage
         self.reason, self.hint = reason, hint
-        verb = "failed to build" if stage == "build" else f"failed during {stage}"
+        verb = {"build": "failed to build", "load": "failed to load"}.get(stage, f"failed during {stage}")
         text = f"{kind} {name!r} (from distribution {distribution!r}) {verb}: {reason}"
         super().__init__(text + (f"\n  {hint}" if hint else ""))

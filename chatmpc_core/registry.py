@@ -33,8 +33,9 @@ KINDS: dict[str, str] = {
 }
 HOOKS = set(KINDS.values())
 
-# Plugins registered by ``chatmpc_core.testing`` (without installing them): (name, module).
-TEST_PLUGINS: list[tuple[str, object]] = []
+# Plugins registered by ``chatmpc_core.testing`` (without installing them):
+# (name, module, distribution).
+TEST_PLUGINS: list[tuple[str, object, str]] = []
 
 
 def _bases() -> dict[str, type]:
@@ -65,8 +66,10 @@ class Entry:
 
     @property
     def summary(self) -> str:
-        """The first line of the class's own docstring ('' when it has none)."""
-        doc = vars(self.cls).get("__doc__") or ""
+        """The first line of the class's own docstring, else of its module's ('' when none)."""
+        import sys
+
+        doc = vars(self.cls).get("__doc__") or getattr(sys.modules.get(self.cls.__module__), "__doc__", "") or ""
         return next((line.strip() for line in doc.strip().splitlines() if line.strip()), "")
 
 
@@ -75,6 +78,8 @@ class Failure:
     plugin: str
     distribution: str
     reason: str
+    traceback: str = ""
+    """The exception's traceback, if one was raised (shown with ``CHATMPC_DEBUG=1``)."""
 
 
 def _norm(dist: str) -> str:
@@ -213,12 +218,12 @@ def load_registry(extra_plugins: tuple[tuple[str, ModuleType | object], ...] = (
         try:
             module = ep.load()
         except Exception as exc:  # a broken plugin must not take the others down
-            registry.failures.append(Failure(ep.name, dist, f"import failed: {_reason(exc)}"))
+            registry.failures.append(Failure(ep.name, dist, f"import failed: {_reason(exc)}", _tb(exc)))
             continue
         if _add_plugin(pm, registry, ep.name, dist, module):
             plugins.append((ep.name, dist, module))
-    for name, module in (*extra_plugins, *TEST_PLUGINS):
-        dist = getattr(module, "__chatmpc_distribution__", None) or getattr(module, "__name__", name)
+    extras = [(n, m, getattr(m, "__name__", n)) for n, m in extra_plugins]
+    for name, module, dist in (*extras, *TEST_PLUGINS):
         _MODULES.setdefault(getattr(module, "__name__", name), (name, dist))
         if _add_plugin(pm, registry, name, dist, module):
             plugins.append((name, dist, module))
@@ -248,7 +253,7 @@ def load_registry(extra_plugins: tuple[tuple[str, ModuleType | object], ...] = (
                     impl.function(register=_registrar(registry, kind, plugin_name, dist, count))
                 except Exception as exc:
                     registry.failures.append(
-                        Failure(plugin_name, dist, f"{hook_name} failed: {_reason(exc)}")
+                        Failure(plugin_name, dist, f"{hook_name} failed: {_reason(exc)}", _tb(exc))
                     )
                     continue
                 if count[0] == 0:
@@ -277,7 +282,7 @@ def _add_plugin(pm: pluggy.PluginManager, registry: Registry, name: str, dist: s
     try:
         pm.register(module, name=name)
     except Exception as exc:  # a hookimpl whose arguments do not match its hookspec
-        registry.failures.append(Failure(name, dist, f"invalid hook: {_reason(exc)}"))
+        registry.failures.append(Failure(name, dist, f"invalid hook: {_reason(exc)}", _tb(exc)))
         return False
     if problems:
         registry.failures.append(Failure(name, dist, "; ".join(problems)))
@@ -325,3 +330,9 @@ def _check(kind: str, name: object, cls: object) -> str | None:
 
 def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
+
+
+def _tb(exc: BaseException) -> str:
+    import traceback
+
+    return "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))

@@ -63,7 +63,7 @@ from typing import Any, Literal, Sequence
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from chatmpc_core import Action, Controller, ParameterSpec, Params, hookimpl
+from chatmpc_core import Action, ComponentError, Controller, LinearModelPlant, ParameterSpec, Params, hookimpl
 
 _PAPER_THETA0 = 0.4
 _SUCCESS = ("optimal", "optimal_inaccurate")
@@ -162,7 +162,7 @@ def _clarabel_settings(options: dict[str, Any]):
         try:
             setattr(settings, key, value)
         except (AttributeError, TypeError) as exc:
-            raise ValueError(f"cbf_mpc: invalid Clarabel setting {key}={value!r}: {exc}") from exc
+            raise ComponentError(f"invalid Clarabel setting {key}={value!r}: {exc}", "solver_options") from exc
     return settings
 
 
@@ -455,17 +455,17 @@ class CbfMpc(Controller):
     """CBF-MPC whose θ (one decay rate per recognised obstacle) the user retunes by chat."""
 
     Params = CbfMpcParams
+    requires = {"plant": LinearModelPlant}
 
     def __init__(self, params: CbfMpcParams, context) -> None:
         super().__init__(params, context)
         plant = context.plant
-        linear_model = getattr(plant, "linear_model", None)
-        if plant is None or not callable(linear_model):
-            raise ValueError(
+        if not isinstance(plant, LinearModelPlant):  # built by hand, outside the builder
+            raise ComponentError(
                 "the cbf_mpc controller needs a plant with a linear model (a linear_model() "
-                f"method returning (A, B)); got {type(plant).__name__}"
+                f"method returning (A, B)); got {type(plant).__name__}", "type"
             )
-        A, B = (np.asarray(m, dtype=float) for m in linear_model())
+        A, B = (np.asarray(m, dtype=float) for m in plant.linear_model())
         square = A.ndim == 2 and A.shape[0] == A.shape[1] >= 2
         if not (square and B.ndim == 2 and B.shape[0] == A.shape[0]):
             raise ValueError(
@@ -488,9 +488,8 @@ class CbfMpc(Controller):
         if isinstance(theta0, dict):
             unknown = sorted(set(theta0) - set(names))
             if unknown:
-                raise ValueError(
-                    f"cbf_mpc: theta0 names obstacles that are not recognised: {unknown} "
-                    f"(known: {names})"
+                raise ComponentError(
+                    f"names obstacles that are not recognised: {unknown} (known: {names})", "theta0"
                 )
             initial = {n: theta0.get(n, min(max(_PAPER_THETA0, lower), upper)) for n in names}
         else:

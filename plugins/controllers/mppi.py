@@ -42,7 +42,7 @@ from typing import Literal, Sequence
 import numpy as np
 from pydantic import Field, field_validator
 
-from chatmpc_core import Action, Controller, Obstacle, ParameterSpec, Params, hookimpl
+from chatmpc_core import Action, Controller, KinematicModelPlant, Obstacle, ParameterSpec, Params, hookimpl
 from chatmpc_core.errors import ComponentError
 
 _PAPER_OFFSETS = {"left_front": (10.0, -0.2), "front": (20.0, 0.0), "right_front": (10.0, 0.2)}
@@ -346,11 +346,12 @@ class Mppi(Controller):
     """MPPI over steering sequences; θ places virtual obstacles relative to the car."""
 
     Params = MppiParams
+    requires = {"plant": KinematicModelPlant}
 
     def __init__(self, params: MppiParams, context) -> None:
         super().__init__(params, context)
         plant = context.plant
-        if plant is None or not hasattr(plant, "kinematic_model"):
+        if not isinstance(plant, KinematicModelPlant):  # built by hand, outside the builder
             raise ComponentError(
                 "mppi needs a plant with kinematic_model() (dt, wheelbase, steer_bound), "
                 "e.g. bicycle"
