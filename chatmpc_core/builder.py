@@ -51,7 +51,9 @@ class ComponentBuilder:
             failed = [f for f in self.registry.failures if f.plugin == base]
             if failed:  # the plugin of that name is installed but broken: not the config's fault
                 f = failed[0]
-                raise PluginError(kind, base, f.distribution, "load", f.reason) from None
+                error = PluginError(kind, base, f.distribution, "load", f.reason)
+                error.traceback = f.traceback
+                raise error from None
             if where is None:
                 raise
             raise ConfigError(where.problem((*path, "type"), exc.args[0])) from None
@@ -111,7 +113,8 @@ class ComponentBuilder:
         except (ConfigError, PluginError):
             raise
         except ComponentError as exc:
-            field = (*path, *exc.field.split(".")) if exc.field else path
+            parts = [int(p) if p.isdigit() else p for p in exc.field.split(".")] if exc.field else []
+            field = (*path, *parts)
             if where is None:
                 raise ComponentError(str(exc), _dotted(field[1:]) or None) from None
             raise ConfigError(where.problem(field, str(exc))) from None

@@ -54,7 +54,10 @@ def guarded(command):
             _err("interrupted")
             raise typer.Exit(130) from None
         except PluginError as exc:
-            _traceback(exc.__cause__ or exc)
+            if exc.traceback and _debug():
+                _err(exc.traceback.rstrip())
+            elif exc.__cause__ is not None:
+                _traceback(exc.__cause__)
             _err(f"error: a plugin failed: {exc}")
             _err("  (not a problem of your config: report it to the plugin's authors)")
             _debug_hint()
@@ -194,6 +197,7 @@ def validate(
     from chatmpc_core.experiment import load_experiment
 
     exp = load_experiment(config, overrides)
+    _report_failures(exp.registry)
     names = ", ".join(f"{s.name}={s.initial:g}" for s in exp.context.parameters)
     typer.echo(f"{config}: valid ({exp.config.name}; θ: {names})")
 

@@ -67,6 +67,8 @@ class PluginError(Exception):
     ) -> None:
         self.kind, self.name, self.distribution, self.stage = kind, name, distribution, stage
         self.reason, self.hint = reason, hint
+        self.traceback = ""
+        """A traceback recorded earlier (a plugin's import), shown with ``CHATMPC_DEBUG=1``."""
         verb = {"build": "failed to build", "load": "failed to load"}.get(stage, f"failed during {stage}")
         text = f"{kind} {name!r} (from distribution {distribution!r}) {verb}: {reason}"
         super().__init__(text + (f"\n  {hint}" if hint else ""))
