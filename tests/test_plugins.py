@@ -93,6 +93,7 @@ def test_third_party_plugin_from_its_own_package(tmp_path, chatmpc):
     )
     env = {"PYTHONPATH": str(target)}
     listed = json.loads(chatmpc("plugins", "--json", env=env).stdout)["components"]
+    listed = [{k: c[k] for k in ("kind", "name", "plugin", "distribution")} for c in listed]
     assert {"kind": "plant", "name": "drag_integrator", "plugin": "drag_integrator",
             "distribution": "chatmpc-example-plant"} in listed
     out = tmp_path / "run"

@@ -1,5 +1,5 @@
 # Environment A of the navigation experiment, on the third-party plant.
-extends: ../../configs/navigation_env_a.yaml
+extends: chatmpc:navigation_env_a.yaml   # installed with chatmpc: works from any folder
 name: drag_integrator_env_a
 plant:
   type: drag_integrator

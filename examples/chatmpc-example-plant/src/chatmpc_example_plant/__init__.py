@@ -1,6 +1,7 @@
 """A point mass with linear drag: v(k+1) = (1 - c Δt) v(k) + Δt u(k), p(k+1) = p(k) + Δt v(k).
 
-It offers ``linear_model()``, so the bundled ``cbf_mpc`` controller can drive it unchanged."""
+It has a linear model (``linear_model()``: the ``LinearModelPlant`` capability that ``cbf_mpc``
+requires), so the bundled controller can drive it unchanged."""
 
 import numpy as np
 from pydantic import Field
