@@ -322,10 +322,33 @@ def _check(kind: str, name: object, cls: object) -> str | None:
     params = getattr(cls, "Params", None)
     if not (isinstance(params, type) and issubclass(params, Params)):
         return f"its Params model {params!r} does not derive from chatmpc_core.Params"
-    if params.model_config.get("extra") != "forbid":
-        return (f"its Params model {params.__name__} lets unknown fields pass "
-                f"(extra={params.model_config.get('extra')!r}); a misspelt field would be ignored")
+    for model in (params, *_nested_models(params)):
+        if model.model_config.get("extra") != "forbid":
+            where = "its Params model" if model is params else "the model inside its Params"
+            return (f"{where} {model.__name__} lets unknown fields pass "
+                    f"(extra={model.model_config.get('extra')!r}); a misspelt field would be ignored")
     return None
+
+
+def _nested_models(model: type, seen: set | None = None) -> list[type]:
+    """Pydantic models used in the fields of ``model`` (through lists, unions, dicts...)."""
+    from typing import get_args
+
+    from pydantic import BaseModel
+
+    seen = set() if seen is None else seen
+    out: list[type] = []
+    stack = [f.annotation for f in model.model_fields.values()]
+    while stack:
+        t = stack.pop()
+        if isinstance(t, type) and issubclass(t, BaseModel):
+            if t not in seen:
+                seen.add(t)
+                out.append(t)
+                out += _nested_models(t, seen)
+        else:
+            stack.extend(get_args(t))
+    return out
 
 
 def _reason(exc: BaseException) -> str:

@@ -157,6 +157,15 @@ def test_params_that_let_unknown_fields_pass_are_refused_by_name(chatmpc_plugins
     class Lenient(_Still):
         Params = Allowing
 
+    class Entry(BaseModel):  # a nested model that does not forbid unknown fields
+        text: str = ""
+
+    class NestedParams(Params):
+        entries: list[Entry] = []
+
+    class Nested(_Still):
+        Params = NestedParams
+
     class NotAPlant:
         Params = Params
 
@@ -165,6 +174,7 @@ def test_params_that_let_unknown_fields_pass_are_refused_by_name(chatmpc_plugins
         register("loose", Loose)
         register("lenient", Lenient)
         register("not_a_plant", NotAPlant)
+        register("nested", Nested)
         register("still", _Still)
 
     registry = chatmpc_plugins.register(plugin("sloppy", register_plants=register_plants))
@@ -172,6 +182,7 @@ def test_params_that_let_unknown_fields_pass_are_refused_by_name(chatmpc_plugins
     assert "plant 'loose' not registered" in reasons and "does not derive from chatmpc_core.Params" in reasons
     assert "plant 'lenient' not registered" in reasons and "lets unknown fields pass" in reasons
     assert "plant 'not_a_plant' not registered" in reasons and "not a subclass of chatmpc_core.Plant" in reasons
+    assert "plant 'nested' not registered: the model inside its Params Entry lets unknown fields pass" in reasons
     assert registry.names("plant").count("still") == 1 and "loose" not in registry.names("plant")
 
 
