@@ -66,11 +66,12 @@ class Entry:
 
     @property
     def summary(self) -> str:
-        """The first line of the class's own docstring, else of its module's ('' when none)."""
+        """The first paragraph of the class's own docstring, else of its module's ('' when none)."""
         import sys
 
         doc = vars(self.cls).get("__doc__") or getattr(sys.modules.get(self.cls.__module__), "__doc__", "") or ""
-        return next((line.strip() for line in doc.strip().splitlines() if line.strip()), "")
+        paragraph = doc.strip().split("\n\n", 1)[0]
+        return " ".join(line.strip() for line in paragraph.splitlines() if line.strip())
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,9 @@ class ScriptedParams(Params):
 
 
 class ScriptedUser(User):
-    """Prompts during a trial fire once per trial (only in ``trial`` if given)."""
+    """Says prompts from a script: before a trial, or during one at a step, a time or a condition.
+
+    Prompts during a trial fire once per trial (only in ``trial`` if given)."""
 
     Params = ScriptedParams
 
