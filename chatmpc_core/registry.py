@@ -225,6 +225,8 @@ def load_registry(extra_plugins: tuple[tuple[str, ModuleType | object], ...] = (
             plugins.append((ep.name, dist, module))
     extras = [(n, m, getattr(m, "__name__", n)) for n, m in extra_plugins]
     for name, module, dist in (*extras, *TEST_PLUGINS):
+        if pm.is_registered(module):  # installed as well: its entry point registered it
+            continue
         _MODULES.setdefault(getattr(module, "__name__", name), (name, dist))
         if _add_plugin(pm, registry, name, dist, module):
             plugins.append((name, dist, module))

@@ -1,10 +1,9 @@
 """Test a plugin without installing it.
 
-In the plugin's ``tests/conftest.py``::
+In a test module (or with ``pytest_plugins = ["chatmpc_core.testing"]`` in the top-level
+``conftest.py``)::
 
-    pytest_plugins = ["chatmpc_core.testing"]
-
-then, in a test::
+    from chatmpc_core.testing import chatmpc_plugins  # noqa: F401  (the fixture)
 
     import my_plugin
 

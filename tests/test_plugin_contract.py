@@ -124,6 +124,8 @@ def test_a_misspelt_hook_is_reported(chatmpc_plugins):
     assert "did you mean register_plants?" in _failures(registry, "typo")
     result = chatmpc_plugins.cli("plugins")
     assert "plugin 'typo'" in result.stderr and "register_plant" in result.stderr
+    result = chatmpc_plugins.cli("validate", ENV_A)
+    assert result.exit_code == 0 and "plugin 'typo'" in result.stderr and "register_plant" in result.stderr
 
 
 def test_a_hook_without_hookimpl_is_reported(chatmpc_plugins):
@@ -442,3 +444,11 @@ def test_plugins_shows_each_components_summary_line(chatmpc_plugins):
     assert line.split(None, 3)[3] == "CBF-MPC whose θ (one decay rate per recognised obstacle) the user retunes by chat."
     rows = json.loads(chatmpc_plugins.cli("plugins", "--json").stdout)["components"]
     assert all("summary" in r for r in rows)
+
+
+def test_registering_an_installed_plugin_again_does_not_clash(chatmpc_plugins):
+    import chatmpc_plugins.plants.double_integrator as installed
+
+    registry = chatmpc_plugins.register(installed, name="double_integrator", distribution="chatmpc")
+    assert registry.get("plant", "double_integrator").distribution == "chatmpc"
+    assert not registry.failures and not registry.clashes["plant"]
