@@ -452,3 +452,24 @@ def test_registering_an_installed_plugin_again_does_not_clash(chatmpc_plugins):
     registry = chatmpc_plugins.register(installed, name="double_integrator", distribution="chatmpc")
     assert registry.get("plant", "double_integrator").distribution == "chatmpc"
     assert not registry.failures and not registry.clashes["plant"]
+
+
+def test_a_normal_install_ships_the_bundled_configs(tmp_path, chatmpc):
+    """Not only the editable install: the wheel holds configs/ as the chatmpc_configs package."""
+    wheels, target, src = tmp_path / "wheels", tmp_path / "site", tmp_path / "src"
+    for part in ("chatmpc_core", "plugins", "configs"):  # a clean copy: nothing is built in the tree
+        shutil.copytree(ROOT / part, src / part, ignore=shutil.ignore_patterns("__pycache__"))
+    for part in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / part, src / part)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+                    "-w", str(wheels), str(src)], check=True, cwd=tmp_path)
+    [wheel] = wheels.glob("chatmpc-*.whl")
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(target),
+                    str(wheel)], check=True)
+    env = {"PYTHONPATH": str(target)}
+    where = subprocess.run([sys.executable, "-c", "from chatmpc_core.resources import root; print(root())"],
+                           capture_output=True, text=True, env={**__import__("os").environ, **env}, check=True)
+    assert where.stdout.strip() == str((target / "chatmpc_configs").resolve())
+    config = write(tmp_path / "a.yaml", "extends: chatmpc:navigation_env_a_regex.yaml\n")
+    result = chatmpc("validate", config, env=env, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
