@@ -139,7 +139,7 @@ class ComponentBuilder:
         """Every capability ``entry.cls.requires`` names, of the components in ``built``.
 
         A kind not built yet is not checked here (check again once it is)."""
-        for other_kind, protocol in getattr(entry.cls, "requires", {}).items():
+        for other_kind, protocol in entry.cls.requires.items():
             other = built.get(other_kind)
             if other is None or isinstance(other, protocol):
                 continue
@@ -195,7 +195,7 @@ def describe(entry: Entry) -> dict[str, Any]:
             "bounds": to_jsonable_python(bounds, fallback=repr),
             "description": info.description or "",
         })
-    requires = {k: capability_text(p) for k, p in getattr(entry.cls, "requires", {}).items()}
+    requires = {k: capability_text(p) for k, p in entry.cls.requires.items()}
     return {
         "kind": entry.kind, "name": entry.name, "plugin": entry.plugin,
         "distribution": entry.distribution, "class": f"{entry.cls.__module__}.{entry.cls.__qualname__}",
