@@ -1,4 +1,4 @@
-"""``chatmpc``: run, validate, interpret and chat. Exit codes: 0 ok, 2 bad input, 1 run failure.
+"""``chatmpc``: run, validate, interpret, chat, replay and compare. Exit codes: 0 ok, 2 bad input, 1 run failure.
 
 Heavy modules are imported inside the commands so that ``chatmpc --help`` answers at once.
 """
@@ -80,7 +80,7 @@ def run(
     _execute(exp, out or _default_out(exp.config.name), quiet=quiet)
 
 
-def _execute(exp, out: Path, quiet: bool, on_trial=None) -> dict:
+def _execute(exp, out: Path, quiet: bool, on_trial=None, meta=None, record_class=None) -> dict:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
@@ -93,7 +93,8 @@ def _execute(exp, out: Path, quiet: bool, on_trial=None) -> dict:
         f"{kind}:{getattr(exp.config, kind).type}": exp.registry.get(kind, getattr(exp.config, kind).type).distribution
         for kind in ("plant", "controller", "extractor", "updater", "user")
     }
-    record = RunRecord(out, exp.raw.data, plugins)
+    meta = {"config_files": [str(f) for f in exp.raw.files], **(meta or {})}
+    record = (record_class or RunRecord)(out, exp.raw.data, plugins, meta)
     console.print(f"[bold]{exp.config.name}[/]: writing the record to {out}")
     progress = Progress(
         TextColumn("trial {task.fields[trial]}"), BarColumn(), MofNCompleteColumn(),
@@ -228,6 +229,67 @@ def chat(
     names = ", ".join(f"θ_{k} = {v:g}" for k, v in exp.interpreter.theta.items())
     typer.echo(f"{exp.config.name}: {names}. Say e.g. what you would like it to do differently.")
     _execute(exp, out or _default_out(exp.config.name), quiet=True)
+
+
+@app.command()
+@guarded
+def replay(
+    record: Path = typer.Argument(..., help="A run's record folder (a run, a chat or a served session)."),
+    config: Optional[Path] = typer.Option(
+        None, "--config", help="Replay against this config instead of the record's config.yaml."
+    ),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/NAME-replay-TIME)."),
+    overrides: Optional[List[str]] = SetOption,
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Say a record's prompts again, each at the moment it was said, to its setup or another."""
+    from chatmpc_core.replay import ReplayRecord, prepare
+
+    plan = prepare(record, config, overrides)
+    for message in plan.messages:
+        _err(message)
+    exp = plan.experiment
+    _err(f"replaying {plan.prompts} prompt(s) over {plan.trials} trial(s) of {record}")
+
+    def make_record(*args):
+        return ReplayRecord(*args, user=exp.user, trials=exp.config.runtime.trials)
+
+    _execute(exp, out or _default_out(f"{exp.config.name}-replay"), quiet=quiet,
+             meta=plan.meta, record_class=make_record)
+
+
+@app.command()
+@guarded
+def compare(
+    records: List[Path] = typer.Argument(..., help="Record folders to put side by side."),
+    as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
+    out: Optional[Path] = typer.Option(
+        None, "--out", help="Folder for the figures and compare.json (default runs/compare-TIME)."
+    ),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the overlaid figures."),
+):
+    """Records side by side per trial: θ, goal, collisions, distances, prompts and their understanding."""
+    from chatmpc_core.compare import compare as compare_records, draw, format_report
+    from chatmpc_core.records import load_record
+
+    loaded = [load_record(r) for r in records]
+    result = compare_records(loaded)
+    folder = out or _default_out("compare")
+    if figures:
+        try:
+            result["figures"] = [str(p) for p in draw(loaded, folder)]
+        except ImportError:
+            _err("no figures: matplotlib is not installed (pip install 'chatmpc[all]')")
+    if figures or out is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "compare.json").write_text(json.dumps(result, indent=2, ensure_ascii=False) + "\n",
+                                             encoding="utf-8")
+    if as_json:
+        typer.echo(json.dumps(result, indent=2, ensure_ascii=False))
+    else:
+        typer.echo(format_report(result))
+        if figures or out is not None:
+            typer.echo(f"\nwritten to {folder}")
 
 
 @app.command()

@@ -6,6 +6,8 @@
     OUT/trajectories/trial_NN.csv
     OUT/summary.json       rewritten after every trial; ``complete`` is false until the end
     OUT/figures/*.png
+
+Every file and field is documented in docs/record.md; ``RECORD_FORMAT`` is its version.
 """
 
 from __future__ import annotations
@@ -21,6 +23,10 @@ from pathlib import Path
 from typing import Any, Iterable
 
 import yaml
+
+RECORD_FORMAT = 2
+"""The record format this code writes (docs/record.md). Records without ``record_format`` are
+format 1. Bump it when a field changes meaning or goes away; adding fields does not need a bump."""
 
 TRACKED_PACKAGES = (
     "chatmpc",
@@ -68,7 +74,16 @@ def write_json_atomic(path: Path, data: Any) -> None:
 
 
 class RunRecord:
-    def __init__(self, out_dir: Path, config_data: dict, plugins: dict[str, str]) -> None:
+    def __init__(
+        self,
+        out_dir: Path,
+        config_data: dict,
+        plugins: dict[str, str],
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        """``meta`` (e.g. ``config_files``, ``replayed_from``) goes into versions.json; its
+        ``replayed_from`` also into every summary."""
+        self.meta = dict(meta or {})
         self.dir = Path(out_dir)
         (self.dir / "trajectories").mkdir(parents=True, exist_ok=True)
         self.start = time.time()
@@ -78,11 +93,13 @@ class RunRecord:
         write_json_atomic(
             self.dir / "versions.json",
             {
+                "record_format": RECORD_FORMAT,
                 "python": sys.version.split()[0],
                 "platform": platform.platform(),
                 "packages": package_versions(sorted(set(plugins.values()) - {"chatmpc", "?"})),
                 "plugins": plugins,
                 "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(self.start)),
+                **self.meta,
             },
         )
         self._events = open(self.dir / "events.jsonl", "w", encoding="utf-8", buffering=1)
@@ -111,7 +128,8 @@ class RunRecord:
             self._trajectory = self._writer = None
 
     def summary(self, data: dict) -> None:
-        write_json_atomic(self.dir / "summary.json", data)
+        extra = {k: self.meta[k] for k in ("replayed_from",) if k in self.meta}
+        write_json_atomic(self.dir / "summary.json", {"record_format": RECORD_FORMAT, **data, **extra})
 
     def close(self) -> None:
         self.end_trajectory()
