@@ -4,7 +4,8 @@ Per trial and record: θ at the start and end, whether it reached the goal, coll
 smallest distances, the steps, and each prompt with how it was understood (intent, marker,
 reply, and whatever else the interpretation event carries, e.g. a clarification question).
 ``differs`` names what is not the same in all records; each prompt says whether all records
-understood it the same way.
+understood it the same way (``same``: the moment, intent, marker, command and any other
+understanding field agree; the reply may still differ, since it states θ's change).
 """
 
 from __future__ import annotations
@@ -100,8 +101,10 @@ def compare(records: list[Record]) -> dict:
             views = [d.get(k) for d in keyed]
             said = [v for v in views if v is not None]
             same_moment = len(said) == len(views) and len({v["step"] for v in said}) == 1
-            sig = {json.dumps(_norm({f: v.get(f) for f in v if f not in ("step", "source", "theta_after")}),
-                              sort_keys=True) for v in said}
+            # Understanding, not its consequences: the reply and θ after depend on θ before.
+            ignore = ("step", "source", "theta_after", "reply", "same")
+            sig = {json.dumps(_norm({f: v.get(f) for f in v if f not in ignore}), sort_keys=True)
+                   for v in said}
             same = same_moment and len(sig) == 1
             for v in said:
                 v["same"] = same
@@ -221,7 +224,7 @@ def draw(records: list[Record], out_dir: Path) -> list[Path]:
             traj = rec.trajectories.get(n)
             if traj is None or not len(traj):
                 continue
-            ax.plot(traj.column("px"), traj.column("py"), "-", color=colors[j % len(colors)], lw=1.5,
+            ax.plot(traj.column("px"), traj.column("py"), color=colors[j % len(colors)], lw=1.5,
                     alpha=0.85, ls="-" if j == 0 else ("--", ":", "-.")[(j - 1) % 3])
         ax.set_title(f"trial {n}", fontsize=10)
         ax.set_aspect("equal", adjustable="datalim")

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from chatmpc_core.config import apply_overrides, load_raw, validate_top
-from chatmpc_core.errors import Problem
+from chatmpc_core.errors import ConfigError, Problem
 from chatmpc_core.experiment import Experiment, build
 from chatmpc_core.record import RunRecord
 from chatmpc_core.records import Record, RecordError, load_record
@@ -94,7 +94,16 @@ def prepare(record: str | Path, config: str | Path | None = None,
     data["user"] = {"type": "replay", "record": str(rec.path), "trials": trials, "at": at, "prompts": script}
     raw.data = data
     raw = apply_overrides(raw, list(overrides or []))
-    exp = build(validate_top(raw), raw, registry)
+    try:
+        exp = build(validate_top(raw), raw, registry)
+    except ConfigError as exc:
+        if config is None:
+            exc.problems.append(Problem(
+                "replaying against the recorded config.yaml; give --config CONFIG.yaml to use "
+                "another (a format 1 record does not say where its config's relative paths pointed)"
+                if rec.format < 2 else "replaying against the recorded config.yaml; give --config "
+                "CONFIG.yaml to use another"))
+        raise
     meta = {
         "replayed_from": {
             "record": str(rec.path),
