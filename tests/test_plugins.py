@@ -21,6 +21,7 @@ BUNDLED = {
     ("updater", "multiplicative"),
     ("user", "scripted"),
     ("user", "console"),
+    ("user", "replay"),
 }
 
 

@@ -106,6 +106,22 @@ def test_prompts_during_trials_keep_their_step_against_another_setup(chatmpc, se
     assert summary["trials"][0]["min_distance"] != _summary(session)["trials"][0]["min_distance"]
 
 
+def test_a_chat_session_replays_with_the_person_stopping_where_they_stopped(chatmpc, tmp_path):
+    chat = tmp_path / "chat"
+    said = "\nSeparate from the vase.\nwhat's the weather?\n\nthe vase makes me nervous\nquit\n"
+    result = chatmpc("chat", REGEX_A, "--out", chat, *NO_FIGS, input=said)
+    assert result.returncode == 0, result.stderr
+    out = tmp_path / "replayed"
+    result = chatmpc("replay", chat, "--set", "updater.eta0=4", "--out", out, "-q", *NO_FIGS)
+    assert result.returncode == 0, result.stderr
+    summary = _summary(out)
+    assert len(summary["trials"]) == len(_summary(chat)["trials"]) == 2 and summary["complete"]
+    assert summary["trials"][1]["theta"]["vase"] == pytest.approx(0.1)  # θ_vase 0.4 / 4: the other η applied
+    said_again = [(e["trial"], e["prompt"], e["replayed_from"]["source"]) for e in _events(out, "interpretation")]
+    assert said_again == [(2, "Separate from the vase.", "console"), (2, "what's the weather?", "console"),
+                          (3, "the vase makes me nervous", "console")]
+
+
 def test_a_prompt_a_shorter_trial_never_reaches_moves_before_the_next(chatmpc, session, tmp_path):
     out = tmp_path / "short"
     result = chatmpc("replay", session, "--set", "runtime.max_steps=5", "--out", out, "-q", *NO_FIGS)
