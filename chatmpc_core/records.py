@@ -58,6 +58,8 @@ class RecordedPrompt:
     """The ``interpretation`` event; None when the record ends before it was interpreted."""
     replayed_from: dict | None = None
     """For a replayed prompt: ``{record, trial, step}`` of the record it came from."""
+    attempt: int = 0
+    """Which run of ``trial`` it was said in: 0, or n after the trial was restarted n times."""
 
     @property
     def before_trial(self) -> bool:
@@ -145,6 +147,25 @@ class Record:
                 })
         return out
 
+    @property
+    def restarts(self) -> list[dict]:
+        """``{trial, attempt, step}`` for each time a trial was abandoned and run again."""
+        out, seen = [], {}
+        for e in self.events:
+            if e.get("event") == "trial_start":
+                seen[int(e["trial"])] = seen.get(int(e["trial"]), -1) + 1
+            elif e.get("event") == "trial_restart":
+                n = int(e["trial"])
+                out.append({"trial": n, "attempt": seen.get(n, 0), "step": e.get("step")})
+        return out
+
+    @property
+    def endings(self) -> list[dict]:
+        """``{trial, step, by}`` for each trial a person ended early: ``by`` is ``user`` (next
+        trial) or ``stop`` (the run stopped)."""
+        return [{"trial": int(t["index"]), "step": t.get("steps"), "by": t["ended_by"]}
+                for t in self.trials if t.get("ended_by") in ("user", "stop")]
+
     def prompts(self) -> list[RecordedPrompt]:
         """Every prompt in the order it was said, with the moment and its interpretation.
 
@@ -155,13 +176,24 @@ class Record:
         default_source = self.user_type
         out: list[RecordedPrompt] = []
         waiting: list[int] = []  # indices into out of prompts not yet interpreted
+        attempts: dict[int, int] = {}
+        running: int | None = None
         for e in self.events:
             kind = e.get("event")
+            if kind == "trial_start":
+                running = int(e["trial"])
+                attempts[running] = attempts.get(running, -1) + 1
+                continue
+            if kind in ("trial_end", "trial_restart"):
+                running = None
+                continue
+            trial = int(e.get("trial") or 0)
+            attempt = attempts.get(trial, 0) if running == trial and e.get("step") is not None else 0
             if kind == "prompt":
                 text = str(e.get("prompt", e.get("text", "")))
                 out.append(RecordedPrompt(
-                    text, int(e.get("trial") or 0), e.get("step"), e.get("time"),
-                    e.get("source") or default_source, None, e.get("replayed_from"),
+                    text, trial, e.get("step"), e.get("time"),
+                    _source(e, default_source), None, e.get("replayed_from"), attempt,
                 ))
                 waiting.append(len(out) - 1)
             elif kind == "interpretation":
@@ -171,14 +203,21 @@ class Record:
                     p = out[i]
                     out[i] = RecordedPrompt(
                         p.text, p.trial, p.step, p.time, p.source, e,
-                        p.replayed_from or e.get("replayed_from"),
+                        p.replayed_from or e.get("replayed_from"), p.attempt,
                     )
                 else:
                     out.append(RecordedPrompt(
-                        text, int(e.get("trial") or 0), e.get("step"), None,
-                        e.get("source") or default_source, e, e.get("replayed_from"),
+                        text, trial, e.get("step"), None,
+                        _source(e, default_source), e, e.get("replayed_from"), attempt,
                     ))
         return out
+
+
+def _source(event: dict, default: str | None) -> str | None:
+    """Who said it: the event's ``source``; ``"user"`` (the runtime's word for the config's
+    user) and no source mean the config's user type."""
+    source = event.get("source")
+    return default if source in (None, "user") else source
 
 
 # --- loading ---------------------------------------------------------------------------------------

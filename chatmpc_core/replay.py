@@ -31,6 +31,34 @@ class ReplayPlan:
     meta: dict
     messages: list[str] = field(default_factory=list)
 
+    def run(self, experiment: Experiment, out_dir: str | Path, *, listener=None, progress=None,
+            figures: bool = True) -> dict:
+        """Run the replay into ``out_dir`` like :func:`chatmpc_core.session.run_session`, with a
+        :class:`ReplayRecord` and a control the replay user drives (restarts, early ends)."""
+        from chatmpc_core.runtime import RunControl, Runner
+        from chatmpc_core.session import plugin_distributions, sigterm_as_interrupt
+
+        out = Path(out_dir)
+        control = RunControl()
+        experiment.user.control = control
+        meta = {"config_files": [str(f) for f in experiment.raw.files], **self.meta}
+        with sigterm_as_interrupt():
+            record = ReplayRecord(out, experiment.raw.data, plugin_distributions(experiment), meta,
+                                  user=experiment.user, trials=experiment.config.runtime.trials)
+            runner = Runner(experiment, record, control=control, listener=listener, progress=progress)
+            try:
+                summary = runner.run(final=False)
+            finally:
+                if figures and experiment.config.output.figures and runner.trials:
+                    from chatmpc_core.figures import draw_all
+
+                    draw_all(out, runner.summary(), runner.trials, experiment.environment,
+                             experiment.config.output.invert_y)
+            record.summary(summary)
+        if listener is not None:
+            listener.on_run_end(summary)
+        return summary
+
 
 def _script(rec: Record, at: str) -> list[dict]:
     out = []
@@ -41,6 +69,8 @@ def _script(rec: Record, at: str) -> list[dict]:
         if time is None and p.step is not None and rec.dt:
             time = round(p.step * float(rec.dt), 9)
         entry = {"text": p.text, "trial": p.trial}
+        if p.attempt:
+            entry["attempt"] = p.attempt
         if p.step is not None or p.time is not None:
             if at == "step":
                 entry["step"] = p.step
@@ -85,13 +115,22 @@ def prepare(record: str | Path, config: str | Path | None = None,
         messages.append(f"Δt differs ({rec_dt} s recorded, {plant['dt']} s now): prompts said during "
                         "trials are placed at their recorded time")
     script = _script(rec, at)
+    actions = [{"trial": r["trial"], "attempt": r["attempt"], "step": r["step"], "action": "restart"}
+               for r in rec.restarts if r.get("step") is not None]
+    actions += [{"trial": e["trial"], "attempt": sum(r["trial"] == e["trial"] for r in rec.restarts),
+                 "step": e["step"], "action": "next_trial" if e["by"] == "user" else "stop"}
+                for e in rec.endings if e.get("step") is not None]
+    if at == "time":
+        scale = float(rec_dt) / float(plant["dt"])
+        actions = [{**a, "step": int(round(a["step"] * scale))} for a in actions]
     data = copy.deepcopy(raw.data)
     runtime = dict(data.get("runtime") or {})
     runtime["realtime"] = False
     wanted = max([trials, *[p["trial"] for p in script]], default=1)
     runtime["trials"] = max(wanted, 1)
     data["runtime"] = runtime
-    data["user"] = {"type": "replay", "record": str(rec.path), "trials": trials, "at": at, "prompts": script}
+    data["user"] = {"type": "replay", "record": str(rec.path), "trials": trials, "at": at,
+                    "prompts": script, "actions": actions}
     raw.data = data
     raw = apply_overrides(raw, list(overrides or []))
     try:

@@ -3,7 +3,8 @@
 ``chatmpc replay`` builds it from a record's prompts (docs/record.md); it replaces the config's
 user. A prompt said before trial n is said before trial n; one said at step k of trial n is said
 at step k (or, with ``at: time``, at the first step whose time reaches the recorded time, for a
-plant with another Δt). A prompt whose moment the replayed trial never reaches (it ended
+plant with another Δt). A restarted trial, a trial ended early (next trial) and a stopped run are
+replayed through the run's control at their recorded steps. A prompt whose moment the replayed trial never reaches (it ended
 earlier) is said before the next trial instead, and the record gets a ``replay_moved`` event.
 """
 
@@ -29,11 +30,21 @@ class ReplayedPrompt(Params):
     step: int | None = Field(None, ge=0, description="Said at this step of the trial; None with no "
                              "time: before the trial.")
     time: float | None = Field(None, ge=0, description="Said at this time of the trial (s).")
+    attempt: int = Field(0, ge=0, description="Said in this run of the trial (n: after n restarts).")
     replayed_from: ReplayOrigin | None = Field(None, description="Where it was recorded.")
 
     @property
     def between_trials(self) -> bool:
         return self.step is None and self.time is None
+
+
+class ReplayedAction(Params):
+    """What the person did to a running trial: restart it, end it (next trial) or stop the run."""
+
+    trial: int = Field(ge=1)
+    step: int = Field(ge=0, description="At this step of the trial.")
+    attempt: int = Field(0, ge=0, description="In this run of the trial.")
+    action: Literal["restart", "next_trial", "stop"]
 
 
 class ReplayParams(Params):
@@ -43,6 +54,8 @@ class ReplayParams(Params):
     at: Literal["step", "time"] = Field(
         "step", description="Place prompts said during a trial at their recorded step, or time.")
     prompts: list[ReplayedPrompt] = Field(default_factory=list)
+    actions: list[ReplayedAction] = Field(
+        default_factory=list, description="Restarts and early ends, replayed through the run's control.")
 
     @model_validator(mode="after")
     def _moment(self) -> "ReplayParams":
@@ -68,6 +81,9 @@ class ReplayUser(User):
         """(text, origin, during a trial) in the order said."""
         self._prompt_events: list[tuple[str, dict | None]] = []
         self._interpretations: list[tuple[str, dict | None]] = []
+        self._attempt: dict[int, int] = {}
+        self.control = None
+        """The run's RunControl, set by the replay's runner; restarts and early ends go to it."""
 
     def _origin(self, i: int) -> dict | None:
         origin = self.params.prompts[i].replayed_from
@@ -90,10 +106,13 @@ class ReplayUser(User):
         return self._say(late + now, during=False)
 
     def observe(self, obs: Observation) -> list[str]:
+        if obs.step == 0:
+            self._attempt[obs.trial] = self._attempt.get(obs.trial, -1) + 1
+        attempt = self._attempt.get(obs.trial, 0)
         self._trial_steps[obs.trial] = obs.step
         due = []
         for i, p in enumerate(self.params.prompts):
-            if p.between_trials or p.trial != obs.trial or i in self._fired:
+            if p.between_trials or p.trial != obs.trial or i in self._fired or p.attempt > attempt:
                 continue
             if self.params.at == "step" and obs.step < p.step:
                 continue
@@ -101,6 +120,10 @@ class ReplayUser(User):
                 continue
             self._fired.add(i)
             due.append(i)
+        for a in self.params.actions:
+            if (a.trial, a.attempt, a.step) == (obs.trial, attempt, obs.step) and self.control is not None:
+                {"restart": self.control.restart_trial, "next_trial": self.control.next_trial,
+                 "stop": self.control.stop}[a.action]()
         return self._say(due, during=True)
 
     def wants_more(self, trial: int) -> bool:
