@@ -20,6 +20,9 @@ SESSION = DATA / "replay_session.yaml"
 RECORDS = DATA / "records"
 REGEX_A = CONFIGS / "navigation_env_a_regex.yaml"
 NO_FIGS = ("--set", "output.figures=false")
+# An absolute intents path makes a record's config.yaml replayable wherever it is (relative
+# paths are looked up next to the config files named in versions.json's config_files).
+INTENTS = ("--set", f"extractor.intents={CONFIGS / 'intents' / 'navigation.yaml'}")
 
 
 def _summary(path: Path) -> dict:
@@ -50,7 +53,7 @@ def session(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("rec") / "session"
     result = subprocess.run([sys.executable, "-m", "chatmpc_core.cli", "run", str(SESSION), "--out", str(out),
-                             "-q", *NO_FIGS], capture_output=True, text=True, cwd=ROOT, timeout=300)
+                             "-q", *NO_FIGS, *INTENTS], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr
     return out
 
@@ -91,6 +94,24 @@ def test_replay_against_its_own_config_is_exact(chatmpc, session, tmp_path):
     assert "type: replay" in config and "Keep away from the toy." in config
 
 
+def test_relative_paths_resolve_next_to_the_config_files_a_record_names(chatmpc, tmp_path):
+    """A replay's record names its config files: its config.yaml's relative intents path
+    (intents/navigation.yaml) resolves there, so it replays without --config."""
+    first = tmp_path / "first"
+    result = chatmpc("replay", RECORDS / "format1", "--config", DATA / "format1_session.yaml",
+                     "--out", first, "-q", *NO_FIGS)
+    assert result.returncode == 0, result.stderr
+    versions = json.loads((first / "versions.json").read_text())
+    assert versions["config_files"][0] == str(DATA / "format1_session.yaml")
+    assert "intents: intents/navigation.yaml" in (first / "config.yaml").read_text()
+    again = tmp_path / "again"
+    result = chatmpc("replay", first, "--out", again, "-q", *NO_FIGS)
+    assert result.returncode == 0, result.stderr
+    assert _without_timings(_summary(again)) == _without_timings(_summary(first))
+    origins = {e["replayed_from"]["record"] for e in _events(again, "interpretation")}
+    assert origins == {str(first)}
+
+
 def test_prompts_during_trials_keep_their_step_against_another_setup(chatmpc, session, tmp_path):
     out = tmp_path / "env_b"
     result = chatmpc("replay", session, "--config", CONFIGS / "navigation_env_b_regex.yaml",
@@ -109,7 +130,7 @@ def test_prompts_during_trials_keep_their_step_against_another_setup(chatmpc, se
 def test_a_chat_session_replays_with_the_person_stopping_where_they_stopped(chatmpc, tmp_path):
     chat = tmp_path / "chat"
     said = "\nSeparate from the vase.\nwhat's the weather?\n\nthe vase makes me nervous\nquit\n"
-    result = chatmpc("chat", REGEX_A, "--out", chat, *NO_FIGS, input=said)
+    result = chatmpc("chat", REGEX_A, "--out", chat, *NO_FIGS, *INTENTS, input=said)
     assert result.returncode == 0, result.stderr
     out = tmp_path / "replayed"
     result = chatmpc("replay", chat, "--set", "updater.eta0=4", "--out", out, "-q", *NO_FIGS)
@@ -213,7 +234,11 @@ def test_a_format_1_record_loads_and_replays(chatmpc, tmp_path):
     out = tmp_path / "replayed"
     result = chatmpc("replay", old, "--config", DATA / "format1_session.yaml", "--out", out, "-q", *NO_FIGS)
     assert result.returncode == 0, result.stderr
-    assert _without_timings(_summary(out)) == {"record_format": 2, **_without_timings(rec.summary)}
+    # Every field the old record has is reproduced (newer versions add fields, e.g. ended_by).
+    new, old_summary = _without_timings(_summary(out)), _without_timings(rec.summary)
+    assert new["record_format"] == 2
+    assert {k: new[k] for k in old_summary if k != "trials"} == {k: v for k, v in old_summary.items() if k != "trials"}
+    assert [{k: t[k] for k in o} for t, o in zip(new["trials"], old_summary["trials"])] == old_summary["trials"]
 
 
 def _truncate(src: Path, dst: Path) -> Path:
