@@ -314,3 +314,50 @@ def test_to_frames_of_many_records(session):
     assert mine["step"].isna().tolist() == [False, True, False, False, True]
     assert {"record", "event", "t"} <= set(events.columns)
     assert (events["event"] == "trial_start").sum() == 6
+
+
+def test_a_served_session_replays_with_its_restarts_and_early_ends(tmp_path):
+    """Prompts said to the run's control (as a served page does), a restarted trial and a trial
+    the person ended early are replayed at the same steps, and the summary is the same."""
+    from chatmpc_core.experiment import load_experiment
+    from chatmpc_core.records import load_record
+    from chatmpc_core.replay import prepare
+    from chatmpc_core.runtime import RunControl, RunListener
+    from chatmpc_core.session import run_session
+
+    sets = [s for s in (*NO_FIGS, *INTENTS) if s != "--set"] + ["runtime.trials=3", "user.prompts=[]"]
+    exp = load_experiment(SESSION, sets)
+    control = RunControl()
+    restarted = []
+
+    class Person(RunListener):
+        def on_step(self, frame):
+            if (frame.trial, frame.step) == (1, 3):
+                control.say("Separate from the vase.", source="browser")
+            elif (frame.trial, frame.step) == (1, 10):
+                control.next_trial()
+            elif (frame.trial, frame.step) == (2, 5) and not restarted:
+                restarted.append(True)
+                control.say("Keep away from the toy.", source="browser")
+                control.restart_trial()
+            elif (frame.trial, frame.step) == (2, 7) and restarted:
+                control.say("undo", source="browser")
+
+    served = tmp_path / "served"
+    original = run_session(exp, served, control=control, listener=Person(), figures=False)
+    rec = load_record(served)
+    assert [(p.text, p.trial, p.step, p.attempt, p.source) for p in rec.prompts()] == [
+        ("Separate from the vase.", 1, 4, 0, "browser"),
+        ("Keep away from the toy.", 2, 6, 0, "browser"),
+        ("undo", 2, 8, 1, "browser"),
+    ]
+    assert rec.restarts == [{"trial": 2, "attempt": 0, "step": 6}]
+    assert rec.endings == [{"trial": 1, "step": 11, "by": "user"}]
+
+    plan = prepare(served)
+    out = tmp_path / "replayed"
+    replayed = plan.run(plan.experiment, out, figures=False)
+    assert _without_timings(replayed) == _without_timings(original)
+    assert _without_timings(_summary(out)) == _without_timings(_summary(served))
+    assert [(e["trial"], e["step"]) for e in _events(out, "trial_restart")] == [(2, 6)]
+    assert [e["replayed_from"]["source"] for e in _events(out, "interpretation")] == ["browser"] * 3
