@@ -221,6 +221,7 @@ def test_a_listener_that_raises_does_not_stop_the_run(tmp_path, registry):
 
 def test_run_session_writes_the_whole_record(tmp_path, registry, monkeypatch):
     import chatmpc_core.figures as figures
+    from chatmpc_core.record import RECORD_FORMAT
 
     exp = experiment(registry, ["output.figures=true"])
     drawn = []
@@ -235,7 +236,8 @@ def test_run_session_writes_the_whole_record(tmp_path, registry, monkeypatch):
     summary = run_session(exp, tmp_path / "run", listener=listener)
     out = tmp_path / "run"
     assert drawn == [False]  # the summary says incomplete while the figures are drawn
-    assert summary["complete"] and json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(summary))
+    written = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] and written == {"record_format": RECORD_FORMAT, **json.loads(json.dumps(summary))}
     assert listener.run_end is summary
     for name in ("config.yaml", "versions.json", "events.jsonl", "trajectories/trial_03.csv",
                  "figures/trajectories.png", "figures/theta.png"):
