@@ -35,7 +35,8 @@ class ReplayPlan:
             figures: bool = True) -> dict:
         """Run the replay into ``out_dir`` like :func:`chatmpc_core.session.run_session`, with a
         :class:`ReplayRecord` and a control the replay user drives (restarts, early ends)."""
-        from chatmpc_core.runtime import RunControl, Runner
+        from chatmpc_core.control import RunControl
+        from chatmpc_core.runtime import Runner
         from chatmpc_core.session import plugin_distributions, sigterm_as_interrupt
 
         out = Path(out_dir)

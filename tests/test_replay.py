@@ -322,7 +322,7 @@ def test_a_served_session_replays_with_its_restarts_and_early_ends(tmp_path):
     from chatmpc_core.experiment import load_experiment
     from chatmpc_core.records import load_record
     from chatmpc_core.replay import prepare
-    from chatmpc_core.runtime import RunControl, RunListener
+    from chatmpc_core.control import RunControl, RunListener
     from chatmpc_core.session import run_session
 
     sets = [s for s in (*NO_FIGS, *INTENTS) if s != "--set"] + ["runtime.trials=3", "user.prompts=[]"]
