@@ -180,7 +180,7 @@ def format_report(result: dict) -> str:
                     at = "" if before else f" at step {v['step']}"
                     extra = "".join(f"; {k}: {_fmt(v[k])}" for k in v if k not in
                                     {*UNDERSTANDING, "text", "step", "source", "same", "theta_after",
-                                     "interpreted"})
+                                     "interpreted"} and v[k] not in (None, [], {}, ""))
                     lines.append(f"      [{i}]{at} {head}{' [' + marker + ']' if marker else ''}: "
                                  f"{v.get('reply')}{extra}")
     return "\n".join(lines)

@@ -212,6 +212,30 @@ def test_compare_json_of_identical_runs(chatmpc, session, tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+def test_compare_shows_understanding_fields_other_versions_add(chatmpc, session, tmp_path):
+    """An interpretation with a clarification question (fields a newer interpreter adds) is
+    shown, and differs from a record without them."""
+    asked = shutil.copytree(session, tmp_path / "asked")
+    lines = (asked / "events.jsonl").read_text().splitlines()
+    for i, line in enumerate(lines):
+        e = json.loads(line)
+        if e["event"] == "interpretation" and e["prompt"] == "Keep away from the toy.":
+            e.update(intent=None, understood=False, question="More room for the toy, or for the vase?",
+                     options=[{"label": "toy", "marker": {"toy": -1}}, {"label": "vase", "marker": {"vase": -1}}])
+            lines[i] = json.dumps(e)
+    (asked / "events.jsonl").write_text("\n".join(lines) + "\n")
+    result = chatmpc("compare", session, asked, "--json", "--no-figures")
+    assert result.returncode == 0, result.stderr
+    trial2 = json.loads(result.stdout)["trials"][1]
+    plain, question = (e["prompts"][1] for e in trial2["records"])
+    assert "question" not in plain and question["question"] == "More room for the toy, or for the vase?"
+    assert question["options"][0]["label"] == "toy" and question["same"] is False
+    assert trial2["records"][0]["prompts"][0]["same"] is True
+    text = chatmpc("compare", session, asked, "--no-figures").stdout
+    assert "question: More room for the toy, or for the vase?" in text
+    assert text.count("question:") == 1
+
+
 def test_a_format_1_record_loads_and_replays(chatmpc, tmp_path):
     from chatmpc_core.records import load_record, to_frames
 
