@@ -385,3 +385,16 @@ def test_a_served_session_replays_with_its_restarts_and_early_ends(tmp_path):
     assert _without_timings(_summary(out)) == _without_timings(_summary(served))
     assert [(e["trial"], e["step"]) for e in _events(out, "trial_restart")] == [(2, 6)]
     assert [e["replayed_from"]["source"] for e in _events(out, "interpretation")] == ["browser"] * 3
+
+
+def test_an_experiment_b_record_replays_exactly(chatmpc, tmp_path):
+    """Bicycle + MPPI (seeded sampling), a prompt during trial 2."""
+    config = CONFIGS / "driving_case1_regex.yaml"
+    recorded, out = tmp_path / "drive", tmp_path / "replayed"
+    assert chatmpc("run", config, "--out", recorded, "-q", *NO_FIGS).returncode == 0
+    result = chatmpc("replay", recorded, "--config", config, "--out", out, "-q", *NO_FIGS)
+    assert result.returncode == 0, result.stderr
+    assert _without_timings(_summary(out)) == _without_timings(_summary(recorded))
+    assert [(e["trial"], e["step"]) for e in _events(out, "prompt")] == [
+        (e["trial"], e["step"]) for e in _events(recorded, "prompt")] != []
+    assert _rows(out, 2) == _rows(recorded, 2)
