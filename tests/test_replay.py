@@ -398,3 +398,16 @@ def test_an_experiment_b_record_replays_exactly(chatmpc, tmp_path):
     assert [(e["trial"], e["step"]) for e in _events(out, "prompt")] == [
         (e["trial"], e["step"]) for e in _events(recorded, "prompt")] != []
     assert _rows(out, 2) == _rows(recorded, 2)
+
+
+def test_a_simulated_users_prompts_are_replayed_as_recorded(chatmpc, tmp_path):
+    recorded, out = tmp_path / "sim", tmp_path / "replayed"
+    user = "user={type: gradient_oracle, theta_star: {vase: 0.1, toy: 0.8}}"
+    result = chatmpc("run", REGEX_A, "--out", recorded, "-q", *NO_FIGS, *INTENTS, "--set", user,
+                     "--set", "runtime.trials=3")
+    assert result.returncode == 0, result.stderr
+    assert chatmpc("replay", recorded, "--out", out, "-q", *NO_FIGS).returncode == 0
+    assert _without_timings(_summary(out)) == _without_timings(_summary(recorded))
+    said = [(e["trial"], e["prompt"], e["replayed_from"]["source"]) for e in _events(out, "interpretation")]
+    assert said == [(e["trial"], e["prompt"], "gradient_oracle") for e in _events(recorded, "interpretation")]
+    assert len(said) == 6  # two sentences before each trial
