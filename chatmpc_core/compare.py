@@ -17,7 +17,7 @@ from typing import Any
 from chatmpc_core.records import Record, RecordedPrompt
 
 TRIAL_FIELDS = ("theta", "theta_final", "reached_goal", "collided", "collided_with", "min_distance",
-                "min_path_distance", "min_clearance", "steps", "fallbacks", "complete")
+                "min_path_distance", "min_clearance", "steps", "fallbacks", "ended_by", "complete")
 # Interpretation fields that are bookkeeping, not understanding: never compared.
 _NOT_UNDERSTANDING = {"t", "event", "trial", "step", "prompt", "theta_before", "theta_after",
                       "latency_ms", "confidence", "source", "replayed_from"}
@@ -81,7 +81,8 @@ def compare(records: list[Record]) -> dict:
             if t is None and n not in prompts:
                 entries.append(None)
                 continue
-            entry = {k: (t or {}).get(k) for k in TRIAL_FIELDS} if t else {"ran": False}
+            # Only the fields the record has: older records lack some (e.g. ended_by).
+            entry = {k: t[k] for k in TRIAL_FIELDS if k in t} if t else {"ran": False}
             entry["prompts"] = prompts.get(n, [])
             entries.append(entry)
         present = [e for e in entries if e is not None]
@@ -89,7 +90,7 @@ def compare(records: list[Record]) -> dict:
         if len(present) < len(entries):
             differs.append("ran")
         for key in TRIAL_FIELDS:
-            if len({json.dumps(_norm(e.get(key)), sort_keys=True) for e in present}) > 1:
+            if len({json.dumps(_norm(e[key]), sort_keys=True) for e in present if key in e}) > 1:
                 differs.append(key)
         # Prompts: aligned by their text (and how often it was said so far in the trial).
         keyed = []
@@ -153,10 +154,13 @@ def format_report(result: dict) -> str:
             if e is None or e.get("ran") is False:
                 lines.append(f"  [{i}] did not run")
                 continue
+            ended = e.get("ended_by")
             lines.append(
-                f"  [{i}] θ {_fmt(e['theta'])} → {_fmt(e['theta_final'])}; goal {_fmt(e['reached_goal'])}; "
-                f"collided {_fmt(e['collided'])}{' (' + _fmt(e['collided_with']) + ')' if e['collided'] else ''}; "
-                f"{_fmt(e['steps'])} steps; closest to the edge: {_fmt(e['min_clearance'])}"
+                f"  [{i}] θ {_fmt(e.get('theta'))} → {_fmt(e.get('theta_final'))}; goal {_fmt(e.get('reached_goal'))}; "
+                f"collided {_fmt(e.get('collided'))}{' (' + _fmt(e.get('collided_with')) + ')' if e.get('collided') else ''}; "
+                f"{_fmt(e.get('steps'))} steps; closest to the edge: {_fmt(e.get('min_clearance'))}"
+                f"{'; ended by ' + ended if ended not in (None, 'goal') else ''}"
+                f"{'' if e.get('complete', True) else '; INCOMPLETE'}"
             )
         keyed: dict = {}
         for i, e in enumerate(row["records"], 1):
