@@ -32,7 +32,7 @@ from chatmpc_core.control import RunControl, RunListener, StepFrame
 from chatmpc_core.experiment import Experiment
 from chatmpc_core.interfaces import Action, Observation
 from chatmpc_core.interpreter import Interpretation
-from chatmpc_core.record import RunRecord
+from chatmpc_core.record import Record
 from chatmpc_core.trials import ObstacleField, TrajectorySchema, TrialStats, obstacle_dicts
 
 __all__ = [
@@ -145,7 +145,7 @@ class Runner:
     def __init__(
         self,
         experiment: Experiment,
-        record: RunRecord,
+        record: Record,
         *,
         control: RunControl | None = None,
         listener: RunListener | None = None,

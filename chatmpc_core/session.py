@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from chatmpc_core.experiment import Experiment
-from chatmpc_core.record import RunRecord
+from chatmpc_core.record import Record, RunRecord
 from chatmpc_core.runtime import RunControl, Runner, RunListener
 
 
@@ -51,26 +51,32 @@ def sigterm_as_interrupt() -> Iterator[None]:
 
 def run_session(
     experiment: Experiment,
-    out_dir: str | Path,
+    out_dir: str | Path | None,
     *,
     control: RunControl | None = None,
     listener: RunListener | None = None,
     progress: Callable[[int, int, int], None] | None = None,
     figures: bool = True,
+    record: Record | None = None,
 ) -> dict:
     """Run ``experiment`` and write its whole record in ``out_dir``; return the summary.
 
     Figures are drawn when both ``figures`` and the config's ``output.figures`` are true (also
     after an interruption, for the trials so far). ``listener.on_run_end`` gets the final
-    summary once the record is complete."""
-    out = Path(out_dir)
+    summary once the record is complete. ``record``: write into this record instead of a
+    :class:`RunRecord` in ``out_dir`` (a sweep's in-memory record; then ``out_dir`` may be
+    None, and figures are drawn only where it is given)."""
+    out = None if out_dir is None else Path(out_dir)
+    if record is None and out is None:
+        raise ValueError("run_session needs out_dir or a record")
     with sigterm_as_interrupt():
-        record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment))
+        if record is None:
+            record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment))
         runner = Runner(experiment, record, control=control, listener=listener, progress=progress)
         try:
             summary = runner.run(final=False)
         finally:
-            if figures and experiment.config.output.figures and runner.trials:
+            if out is not None and figures and experiment.config.output.figures and runner.trials:
                 from chatmpc_core.figures import draw_all
 
                 draw_all(out, runner.summary(), runner.trials, experiment.environment,

@@ -257,3 +257,37 @@ def test_run_session_without_figures_and_with_a_kill_while_drawing(tmp_path, reg
     with pytest.raises(KeyboardInterrupt):
         run_session(experiment(registry, ["output.figures=true"]), tmp_path / "killed")
     assert not json.loads((tmp_path / "killed" / "summary.json").read_text())["complete"]
+
+
+def test_run_session_into_a_record_of_the_same_protocol(registry):
+    from chatmpc_core.record import Record
+
+    class Memory:
+        def __init__(self):
+            self.events, self.rows, self.summaries = [], [], []
+
+        def event(self, kind, **data):
+            self.events.append(kind)
+
+        def start_trajectory(self, trial, columns):
+            self.rows.append([columns])
+
+        def row(self, values):
+            self.rows[-1].append(values)
+
+        def end_trajectory(self):
+            pass
+
+        def summary(self, data):
+            self.summaries.append(data["complete"])
+
+        def close(self):
+            pass
+
+    memory: Record = Memory()
+    summary = run_session(experiment(registry), None, record=memory)
+    assert summary["complete"] and memory.summaries[-1] is True and False in memory.summaries
+    assert memory.events.count("trial_end") == 3 and len(memory.rows) == 3
+    assert len(memory.rows[0]) == summary["trials"][0]["steps"] + 1
+    with pytest.raises(ValueError):
+        run_session(experiment(registry), None)
