@@ -75,27 +75,27 @@ def test_pause_holds_the_loop_and_resume_goes_on(tmp_path, registry):
     control = RunControl()
     listener = Frames(at=lambda f: f.step == 5 and f.u is not None and control.pause())
     thread, box = start(Runner(exp, RunRecord(tmp_path, exp.raw.data, {}), control=control, listener=listener))
-    wait_for(lambda: control.state == "paused")
-    seen = len(listener.frames)
+    wait_for(lambda: control.state == "paused" and control.step == 6)
     time.sleep(0.15)  # fifteen steps' worth of wall time
-    assert len(listener.frames) == seen == 6 and control.paused and control.step == 6
+    assert len(listener.frames) == 6 and control.paused and control.step == 6
     control.resume()
     thread.join(10)
     assert box["summary"]["trials"][0]["steps"] == 30 and control.state == "finished"
     after = listener.frames[6]
-    assert after.step == 6 and after.interval_ms >= 140  # the pause, not a burst of catch-up steps
-    assert max(f.interval_ms for f in listener.frames[8:]) < 100
+    assert after.step == 6 and after.interval_ms >= 140
+    # Pacing starts afresh after the pause: one step per Δt, not a burst of catch-up steps.
+    assert sum(f.interval_ms for f in listener.frames[7:30]) >= 0.9 * 23 * 10
 
 
 def test_speed_scales_realtime_pacing_and_is_clamped(tmp_path, registry):
     control = RunControl()
     assert control.set_speed(100) == 4.0 and control.set_speed(0.01) == 0.25
     assert control.set_speed(4) == control.speed == 4.0
-    exp = experiment(registry, [*QUIET, *FAST_REALTIME, "plant.dt=0.02", "runtime.trials=1", "runtime.max_steps=25"])
-    begin = time.perf_counter()
-    Runner(exp, RunRecord(tmp_path, exp.raw.data, {}), control=control).run()
-    elapsed = time.perf_counter() - begin
-    assert 0.12 <= elapsed < 0.4  # 25 steps of 0.02 s at ×4: 0.125 s (×1 would be 0.5 s)
+    exp = experiment(registry, [*QUIET, *FAST_REALTIME, "plant.dt=0.04", "runtime.trials=1", "runtime.max_steps=26"])
+    listener = Frames()
+    Runner(exp, RunRecord(tmp_path, exp.raw.data, {}), control=control, listener=listener).run()
+    elapsed = sum(f.interval_ms for f in listener.frames[1:26]) / 1e3
+    assert 0.9 * 0.25 <= elapsed < 0.7  # 25 steps of 0.04 s at ×4: 0.25 s (×1 would be 1 s)
 
 
 def test_next_trial_ends_the_trial_now(tmp_path, registry):
