@@ -80,14 +80,15 @@ def run(
     _execute(exp, out or _default_out(exp.config.name), quiet=quiet)
 
 
-def _execute(exp, out: Path, quiet: bool, session=None) -> dict:
+def _execute(exp, out: Path, quiet: bool, record=None, control=None) -> dict:
     """Run a session with a progress bar and a line per trial; exit 1 if a trial failed.
-    ``session`` (default :func:`chatmpc_core.session.run_session`) runs it."""
+    ``record``: write into this record (default: a RunRecord in ``out`` naming the config files)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
+    from chatmpc_core.record import RunRecord
     from chatmpc_core.runtime import RunListener
-    from chatmpc_core.session import run_session
+    from chatmpc_core.session import plugin_distributions, run_session
 
     console = Console(stderr=True)
     console.print(f"[bold]{exp.config.name}[/]: writing the record to {out}")
@@ -112,7 +113,12 @@ def _execute(exp, out: Path, quiet: bool, session=None) -> dict:
             )
 
     with progress:
-        summary = (session or run_session)(exp, out, listener=TrialLines(), progress=advance)
+        if record is None:
+            # versions.json names the config files: replay resolves relative paths next to them.
+            record = RunRecord(out, exp.raw.data, plugin_distributions(exp),
+                               {"config_files": [str(f) for f in exp.raw.files]})
+        summary = run_session(exp, out, listener=TrialLines(), progress=advance, record=record,
+                              control=control)
     console.print(f"record: {out}")
     if summary["errors"]:
         _err(f"error while running: {len(summary['errors'])} trial(s) ended with an error "
@@ -244,7 +250,8 @@ def replay(
     exp = plan.experiment
     _err(f"replaying {plan.prompts} prompt(s) over {plan.trials} trial(s) of {record}")
 
-    _execute(exp, out or _default_out(f"{exp.config.name}-replay"), quiet=quiet, session=plan.run)
+    target = out or _default_out(f"{exp.config.name}-replay")
+    _execute(exp, target, quiet=quiet, record=plan.record_for(target), control=plan.control)
 
 
 @app.command()

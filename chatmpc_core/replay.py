@@ -31,34 +31,28 @@ class ReplayPlan:
     meta: dict
     messages: list[str] = field(default_factory=list)
 
-    def run(self, experiment: Experiment, out_dir: str | Path, *, listener=None, progress=None,
-            figures: bool = True) -> dict:
-        """Run the replay into ``out_dir`` like :func:`chatmpc_core.session.run_session`, with a
-        :class:`ReplayRecord` and a control the replay user drives (restarts, early ends)."""
+    def __post_init__(self) -> None:
         from chatmpc_core.control import RunControl
-        from chatmpc_core.runtime import Runner
-        from chatmpc_core.session import plugin_distributions, sigterm_as_interrupt
 
-        out = Path(out_dir)
-        control = RunControl()
-        experiment.user.control = control
-        meta = {"config_files": [str(f) for f in experiment.raw.files], **self.meta}
-        with sigterm_as_interrupt():
-            record = ReplayRecord(out, experiment.raw.data, plugin_distributions(experiment), meta,
-                                  user=experiment.user, trials=experiment.config.runtime.trials)
-            runner = Runner(experiment, record, control=control, listener=listener, progress=progress)
-            try:
-                summary = runner.run(final=False)
-            finally:
-                if figures and experiment.config.output.figures and runner.trials:
-                    from chatmpc_core.figures import draw_all
+        self.control = RunControl()
+        """The run's control; the replay user drives it (restarts, early ends, stop)."""
+        self.experiment.user.control = self.control
 
-                    draw_all(out, runner.summary(), runner.trials, experiment.environment,
-                             experiment.config.output.invert_y)
-            record.summary(summary)
-        if listener is not None:
-            listener.on_run_end(summary)
-        return summary
+    def record_for(self, out_dir: str | Path) -> "ReplayRecord":
+        """The replay's record in ``out_dir``, naming its config files and the record replayed."""
+        from chatmpc_core.session import plugin_distributions
+
+        exp = self.experiment
+        meta = {"config_files": [str(f) for f in exp.raw.files], **self.meta}
+        return ReplayRecord(Path(out_dir), exp.raw.data, plugin_distributions(exp), meta,
+                            user=exp.user, trials=exp.config.runtime.trials)
+
+    def run(self, out_dir: str | Path, *, listener=None, progress=None, figures: bool = True) -> dict:
+        """Run the replay into ``out_dir`` with :func:`chatmpc_core.session.run_session`."""
+        from chatmpc_core.session import run_session
+
+        return run_session(self.experiment, out_dir, control=self.control, listener=listener,
+                           progress=progress, figures=figures, record=self.record_for(out_dir))
 
 
 def _script(rec: Record, at: str) -> list[dict]:

@@ -20,8 +20,8 @@ SESSION = DATA / "replay_session.yaml"
 RECORDS = DATA / "records"
 REGEX_A = CONFIGS / "navigation_env_a_regex.yaml"
 NO_FIGS = ("--set", "output.figures=false")
-# An absolute intents path makes a record's config.yaml replayable wherever it is (relative
-# paths are looked up next to the config files named in versions.json's config_files).
+# For sessions run without the CLI (whose records do not name their config files): an absolute
+# intents path makes the record's config.yaml replayable wherever it is.
 INTENTS = ("--set", f"extractor.intents={CONFIGS / 'intents' / 'navigation.yaml'}")
 
 
@@ -53,7 +53,7 @@ def session(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("rec") / "session"
     result = subprocess.run([sys.executable, "-m", "chatmpc_core.cli", "run", str(SESSION), "--out", str(out),
-                             "-q", *NO_FIGS, *INTENTS], capture_output=True, text=True, cwd=ROOT, timeout=300)
+                             "-q", *NO_FIGS], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr
     return out
 
@@ -70,6 +70,9 @@ def test_replay_against_its_own_config_is_exact(chatmpc, session, tmp_path):
     assert replayed["replayed_from"]["config"] == "recorded"
     versions = json.loads((out / "versions.json").read_text())
     assert versions["record_format"] == 2 and versions["replayed_from"]["record"] == str(session)
+    # The run named its config files; the recorded config's relative intents path resolved there.
+    assert json.loads((session / "versions.json").read_text())["config_files"][0] == str(SESSION)
+    assert "intents: intents/navigation.yaml" in (session / "config.yaml").read_text()
     for trial in (1, 2, 3):
         assert _rows(out, trial) == _rows(session, trial)
     drop = ("t", "latency_ms", "source", "replayed_from")
@@ -130,7 +133,7 @@ def test_prompts_during_trials_keep_their_step_against_another_setup(chatmpc, se
 def test_a_chat_session_replays_with_the_person_stopping_where_they_stopped(chatmpc, tmp_path):
     chat = tmp_path / "chat"
     said = "\nSeparate from the vase.\nwhat's the weather?\n\nthe vase makes me nervous\nquit\n"
-    result = chatmpc("chat", REGEX_A, "--out", chat, *NO_FIGS, *INTENTS, input=said)
+    result = chatmpc("chat", REGEX_A, "--out", chat, *NO_FIGS, input=said)
     assert result.returncode == 0, result.stderr
     out = tmp_path / "replayed"
     result = chatmpc("replay", chat, "--set", "updater.eta0=4", "--out", out, "-q", *NO_FIGS)
@@ -380,7 +383,7 @@ def test_a_served_session_replays_with_its_restarts_and_early_ends(tmp_path):
 
     plan = prepare(served)
     out = tmp_path / "replayed"
-    replayed = plan.run(plan.experiment, out, figures=False)
+    replayed = plan.run(out, figures=False)
     assert _without_timings(replayed) == _without_timings(original)
     assert _without_timings(_summary(out)) == _without_timings(_summary(served))
     assert [(e["trial"], e["step"]) for e in _events(out, "trial_restart")] == [(2, 6)]
@@ -403,7 +406,7 @@ def test_an_experiment_b_record_replays_exactly(chatmpc, tmp_path):
 def test_a_simulated_users_prompts_are_replayed_as_recorded(chatmpc, tmp_path):
     recorded, out = tmp_path / "sim", tmp_path / "replayed"
     user = "user={type: gradient_oracle, theta_star: {vase: 0.1, toy: 0.8}}"
-    result = chatmpc("run", REGEX_A, "--out", recorded, "-q", *NO_FIGS, *INTENTS, "--set", user,
+    result = chatmpc("run", REGEX_A, "--out", recorded, "-q", *NO_FIGS, "--set", user,
                      "--set", "runtime.trials=3")
     assert result.returncode == 0, result.stderr
     assert chatmpc("replay", recorded, "--out", out, "-q", *NO_FIGS).returncode == 0
