@@ -1,4 +1,4 @@
-"""``chatmpc``: run, validate, interpret and chat. Exit codes: 0 ok, 2 bad input, 1 run failure.
+"""``chatmpc``: run, validate, interpret, chat, replay and compare. Exit codes: 0 ok, 2 bad input, 1 run failure.
 
 Heavy modules are imported inside the commands so that ``chatmpc --help`` answers at once.
 """
@@ -151,13 +151,15 @@ def run(
     _execute(exp, out or _default_out(exp.config.name), quiet=quiet)
 
 
-def _execute(exp, out: Path, quiet: bool) -> dict:
-    """Run a session with a progress bar and a line per trial; exit 1 if a trial failed."""
+def _execute(exp, out: Path, quiet: bool, record=None, control=None) -> dict:
+    """Run a session with a progress bar and a line per trial; exit 1 if a trial failed.
+    ``record``: write into this record (default: a RunRecord in ``out`` naming the config files)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
+    from chatmpc_core.record import RunRecord
     from chatmpc_core.runtime import RunListener
-    from chatmpc_core.session import run_session
+    from chatmpc_core.session import plugin_distributions, run_session
 
     # soft_wrap: one line per trial even when stderr is not a terminal (rich wraps at 80 there)
     console = Console(stderr=True, soft_wrap=True)
@@ -177,7 +179,12 @@ def _execute(exp, out: Path, quiet: bool) -> dict:
             console.print(trial_line(t), highlight=False, markup=False)
 
     with progress:
-        summary = run_session(exp, out, listener=TrialLines(), progress=advance)
+        if record is None:
+            # versions.json names the config files: replay resolves relative paths next to them.
+            record = RunRecord(out, exp.raw.data, plugin_distributions(exp),
+                               {"config_files": [str(f) for f in exp.raw.files]})
+        summary = run_session(exp, out, listener=TrialLines(), progress=advance, record=record,
+                              control=control)
     console.print(f"record: {out}")
     if summary["errors"]:
         _err(f"error while running: {len(summary['errors'])} trial(s) ended with an error "
@@ -391,6 +398,64 @@ def serve(
         served.manager.stop()
         for path in served.records:
             typer.echo(f"record: {path}")
+
+
+@app.command()
+@guarded
+def replay(
+    record: Path = typer.Argument(..., help="A run's record folder (a run, a chat or a served session)."),
+    config: Optional[Path] = typer.Option(
+        None, "--config", help="Replay against this config instead of the record's config.yaml."
+    ),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/NAME-replay-TIME)."),
+    overrides: Optional[List[str]] = SetOption,
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Say a record's prompts again, each at the moment it was said, to its setup or another."""
+    from chatmpc_core.replay import prepare
+
+    plan = prepare(record, config, overrides)
+    for message in plan.messages:
+        _err(message)
+    exp = plan.experiment
+    _err(f"replaying {plan.prompts} prompt(s) over {plan.trials} trial(s) of {record}")
+
+    target = out or _default_out(f"{exp.config.name}-replay")
+    _execute(exp, target, quiet=quiet, record=plan.record_for(target), control=plan.control)
+
+
+@app.command()
+@guarded
+def compare(
+    records: List[Path] = typer.Argument(..., help="Record folders to put side by side."),
+    as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
+    out: Optional[Path] = typer.Option(
+        None, "--out", help="Folder for the figures and compare.json (default runs/compare-TIME)."
+    ),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the overlaid figures."),
+):
+    """Records side by side per trial: θ, goal, collisions, distances, prompts and their understanding."""
+    from chatmpc_core.compare import compare as compare_records, draw, format_report
+    from chatmpc_core.records import load_record
+
+    loaded = [load_record(r) for r in records]
+    result = compare_records(loaded)
+    folder = out or _default_out("compare")
+    if figures:
+        try:
+            result["figures"] = [str(p) for p in draw(loaded, folder)]
+        except ImportError:
+            _err("no figures: matplotlib is not installed (pip install 'chatmpc[all]')")
+    if figures or out is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "compare.json").write_text(json.dumps(result, indent=2, ensure_ascii=False) + "\n",
+                                             encoding="utf-8")
+    if as_json:
+        typer.echo(json.dumps(result, indent=2, ensure_ascii=False))
+    else:
+        typer.echo(format_report(result))
+        if figures or out is not None:
+            typer.echo(f"\nwritten to {folder}")
 
 
 @app.command()

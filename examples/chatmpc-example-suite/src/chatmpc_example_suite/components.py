@@ -39,6 +39,7 @@ class SingleIntegrator(Plant):
     """A point moving at the commanded velocity: p(k+1) = p(k) + Δt u(k)."""
 
     Params = SingleIntegratorParams
+    input_dim = 2  # u is a velocity in the plane
 
     def __init__(self, params: SingleIntegratorParams, context) -> None:
         super().__init__(params, context)
