@@ -179,10 +179,6 @@ def _execute(exp, out: Path, quiet: bool, record=None, control=None) -> dict:
             console.print(trial_line(t), highlight=False, markup=False)
 
     with progress:
-        if record is None:
-            # versions.json names the config files: replay resolves relative paths next to them.
-            record = RunRecord(out, exp.raw.data, plugin_distributions(exp),
-                               {"config_files": [str(f) for f in exp.raw.files]})
         summary = run_session(exp, out, listener=TrialLines(), progress=advance, record=record,
                               control=control)
     console.print(f"record: {out}")

@@ -32,7 +32,7 @@ from chatmpc_core.control import RunControl, RunListener, StepFrame
 from chatmpc_core.experiment import Experiment
 from chatmpc_core.interfaces import Action, Observation
 from chatmpc_core.interpreter import Interpretation
-from chatmpc_core.record import Record
+from chatmpc_core.record import RECORD_FORMAT, Record
 from chatmpc_core.trials import ObstacleField, TrajectorySchema, TrialStats, obstacle_dicts
 
 __all__ = [
@@ -440,6 +440,7 @@ class Runner:
 
     def summary(self, complete: bool = False) -> dict:
         return {
+            "record_format": RECORD_FORMAT,
             "name": self.exp.config.name,
             "complete": complete and not self._interrupted,
             "interrupted": self._interrupted,

@@ -71,7 +71,9 @@ def run_session(
         raise ValueError("run_session needs out_dir or a record")
     with sigterm_as_interrupt():
         if record is None:
-            record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment))
+            # versions.json names the config files: replay resolves relative paths next to them.
+            record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment),
+                               {"config_files": [str(f) for f in experiment.raw.files]})
         runner = Runner(experiment, record, control=control, listener=listener, progress=progress)
         try:
             summary = runner.run(final=False)

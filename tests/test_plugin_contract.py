@@ -100,6 +100,8 @@ def test_bundled_configs_are_installed_and_extendable_from_anywhere(tmp_path, ch
 class _Still(Plant):
     """A plant that never moves."""
 
+    input_dim = 2
+
     def reset(self):
         return np.array([-5.0, -5.0])
 
