@@ -60,6 +60,7 @@ class Builder:
             environment=environment_of(config),
             seed=config.seed,
             base_dirs=tuple(dict.fromkeys(f.parent for f in raw.files)),
+            roots=raw.roots,
             extras={"registry": registry},
         )
 

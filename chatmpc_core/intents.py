@@ -51,8 +51,9 @@ def load_intents(path: Path, parameters: Sequence[str] = ()) -> list[IntentSpec]
     """Read and check an intents file; with ``parameters``, every marker must name only those."""
     data, locations = read_yaml(path)
     raw = RawConfig(data if isinstance(data, dict) else {}, locations, [path])
-    if not isinstance(data, dict):
-        raise ConfigError(Problem("an intents file must be a mapping with 'intents'", str(path), 1))
+    if not isinstance(data, dict) or "intents" not in data:
+        # Its keys are not listed: the file may be anything (a secret, another program's file).
+        raise ConfigError(Problem("not an intents file (expected a mapping with 'intents')", str(path), 1))
     try:
         parsed = IntentFile.model_validate(data)
     except ValidationError as exc:

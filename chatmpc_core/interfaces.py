@@ -19,9 +19,10 @@ from pydantic import BaseModel, ConfigDict
 
 
 class Params(BaseModel):
-    """Base of every component's parameters: unknown fields are errors, not silently ignored."""
+    """Base of every component's parameters: unknown fields are errors, not silently ignored, and
+    floats are finite (NaN and ±inf refused) unless a field says otherwise (``fields.Bound``)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Component:
@@ -249,6 +250,8 @@ class Context:
     seed: int = 0
     base_dirs: tuple[Path, ...] = ()
     """Folders relative paths in the config are looked up in (the config file's first)."""
+    roots: tuple[Path, ...] | None = None
+    """Folders the config's paths (``fields.ConfigPath``) must lie in; None: not confined."""
     plant: Plant | None = None
     parameters: tuple[ParameterSpec, ...] = ()
     extras: dict[str, Any] = field(default_factory=dict)

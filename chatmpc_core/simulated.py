@@ -20,8 +20,9 @@ from typing import Annotated, Literal, Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, ValidationError
 
+from chatmpc_core.fields import ConfigPath
 from chatmpc_core.config import RawConfig, problems_from, read_yaml
-from chatmpc_core.errors import ComponentError, ConfigError
+from chatmpc_core.errors import ComponentError, ConfigError, Problem
 from chatmpc_core.interfaces import Context, Params
 
 Choose = Literal["all", "first", "random", "cycle"]
@@ -46,7 +47,7 @@ class SpeakerParams(Params):
     p_wrong: float = Field(
         0.0, ge=0, le=1, description="Probability that a prompt says the opposite of what it wants."
     )
-    templates: Path | PhraseTable | None = Field(
+    templates: ConfigPath | PhraseTable | None = Field(
         None,
         description="Phrasings by parameter and marker direction: a YAML file (relative to the "
         "config) with a 'templates' mapping, or that mapping inline. Default: 'Please raise/lower "
@@ -67,6 +68,9 @@ class TemplateFile(BaseModel):
 def _read_templates(path: Path, mtime: float) -> PhraseTable:
     data, locations = read_yaml(path)
     raw = RawConfig(data if isinstance(data, dict) else {}, locations, [path])
+    if not isinstance(data, dict) or "templates" not in data:
+        # Its keys are not listed: the file may be anything.
+        raise ConfigError(Problem("not a templates file (expected a mapping with 'templates')", str(path), 1))
     try:
         return TemplateFile.model_validate(data).templates
     except ValidationError as exc:

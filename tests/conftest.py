@@ -11,6 +11,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Configs written in temporary folders extend the fixtures in tests/data: allowed, as a user
+# allows a folder with --allow-path.
+os.environ.setdefault("CHATMPC_ALLOW_PATH", str(ROOT / "tests" / "data"))
 
 
 @pytest.fixture

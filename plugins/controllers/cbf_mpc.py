@@ -57,6 +57,7 @@ the robot then follows the plan made under the old θ, which is safe, until it i
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Literal, Sequence
 
@@ -64,6 +65,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from chatmpc_core import Action, Controller, ParameterSpec, Params, hookimpl
+from chatmpc_core.errors import ComponentError
 
 _PAPER_THETA0 = 0.4
 _SUCCESS = ("optimal", "optimal_inaccurate")
@@ -159,10 +161,15 @@ def _clarabel_settings(options: dict[str, Any]):
 
     settings = clarabel.DefaultSettings()
     for key, value in options.items():
+        default = getattr(settings, key, None)
+        if isinstance(value, float) and not (math.isfinite(value) or (key == "time_limit" and value > 0)):
+            raise ComponentError(f"must be a finite number, got {value}", f"solver_options.{key}")
+        if isinstance(value, int) and not isinstance(value, bool) and isinstance(default, int) and value < 0:
+            raise ComponentError(f"must be 0 or more, got {value}", f"solver_options.{key}")
         try:
             setattr(settings, key, value)
-        except (AttributeError, TypeError) as exc:
-            raise ValueError(f"cbf_mpc: invalid Clarabel setting {key}={value!r}: {exc}") from exc
+        except (AttributeError, TypeError, ValueError, OverflowError) as exc:
+            raise ComponentError(f"invalid Clarabel setting {value!r}: {exc}", f"solver_options.{key}") from None
     return settings
 
 

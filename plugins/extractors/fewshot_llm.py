@@ -31,6 +31,7 @@ import numpy as np
 from pydantic import Field, ValidationError, ValidationInfo, field_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
+from chatmpc_core.fields import ConfigPath
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.errors import ComponentError
 from chatmpc_core.intents import IntentSpec, describe, load_intents, understood
@@ -89,7 +90,7 @@ def _backend_errors(exc: ValidationError, name: str, model: type) -> ValidationE
 
 
 class FewShotParams(Params):
-    intents: Path = Field(description="Intents YAML file (relative to the config file).")
+    intents: ConfigPath = Field(description="Intents YAML file (relative to the config file).")
     backend: dict[str, Any] = Field(
         description="The language model: {type: <llm_backend name>, ...that backend's fields}."
     )

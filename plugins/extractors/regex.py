@@ -9,6 +9,7 @@ from pathlib import Path
 
 from pydantic import Field
 
+from chatmpc_core.fields import ConfigPath
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.config import RawConfig, read_yaml
 from chatmpc_core.errors import ConfigError, ComponentError
@@ -16,7 +17,7 @@ from chatmpc_core.intents import load_intents, understood
 
 
 class RegexParams(Params):
-    intents: Path = Field(description="Intents YAML file (relative to the config file).")
+    intents: ConfigPath = Field(description="Intents YAML file (relative to the config file).")
     case_sensitive: bool = Field(False, description="Match letter case exactly.")
 
 
