@@ -61,6 +61,23 @@ def guarded(command):
     return wrapper
 
 
+@app.callback()
+def _options(
+    allow_path: Optional[List[Path]] = typer.Option(
+        None, "--allow-path", metavar="DIR",
+        help="Let configs read files in DIR too (repeatable). By default a config may read only "
+        "its own folder tree and the package's configs.",
+    ),
+):
+    """ChatMPC: retune a running model predictive controller by chatting with it."""
+    if allow_path:
+        from chatmpc_core.config import ALLOW_PATH_ENV
+
+        # In the environment, so that worker processes inherit it.
+        old = [p for p in os.environ.get(ALLOW_PATH_ENV, "").split(os.pathsep) if p]
+        os.environ[ALLOW_PATH_ENV] = os.pathsep.join([*old, *(str(p.expanduser().resolve()) for p in allow_path)])
+
+
 def _default_out(name: str) -> Path:
     return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
@@ -176,24 +193,41 @@ def interpret(
     from chatmpc_core.errors import ConfigError
     from chatmpc_core.experiment import load_experiment
 
+    from chatmpc_core.record import strict_json
+
     items = list(prompts or [])
     if file is not None:
-        try:
-            items += [line.strip() for line in file.read_text(encoding="utf-8").splitlines() if line.strip()]
-        except OSError as exc:
-            raise ConfigError(f"{file}: cannot read ({exc.strerror})") from None
+        items += prompt_lines(file)
     if not items:
         raise ConfigError("give at least one prompt, or --file")
     exp = load_experiment(config, overrides)
     for prompt in items:
-        result = exp.interpreter.interpret(prompt)
-        if as_json:
-            row = result.as_dict()
+        if not prompt.strip():
+            out = {"prompt": prompt, "intent": None, "marker": {}, "confidence": 0.0, "understood": False,
+                   "command": None, "theta": dict(exp.interpreter.theta), "reply": EMPTY_PROMPT_REPLY}
+        else:
+            row = exp.interpreter.interpret(prompt).as_dict()
             keys = ("prompt", "intent", "marker", "confidence", "understood", "command")
             out = {**{k: row[k] for k in keys}, "theta": row["theta_after"], "reply": row["reply"]}
-            typer.echo(json.dumps(out, ensure_ascii=False))
+        if as_json:
+            typer.echo(strict_json(out, ensure_ascii=False))
         else:
-            typer.echo(f"> {prompt}\n  {result.reply}")
+            typer.echo(f"> {prompt}\n  {out['reply']}")
+
+
+EMPTY_PROMPT_REPLY = "empty prompt; nothing changed"
+
+
+def prompt_lines(file: Path) -> list[str]:
+    """The prompts of a file: exactly one per ``\\n``-ended line (a final ``\\r`` dropped), empty
+    lines included; other line breaks (\\v, \\f, U+2028 …) stay inside their prompt."""
+    from chatmpc_core.config import read_text
+
+    text = read_text(file)
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()  # the newline that ends the last line starts no prompt
+    return [line[:-1] if line.endswith("\r") else line for line in lines]
 
 
 @app.command("eval-intents")

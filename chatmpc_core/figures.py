@@ -14,6 +14,22 @@ def _pyplot():
     return plt
 
 
+def _folder(out_dir: Path):
+    from chatmpc_core.record import SafeFolder
+
+    return SafeFolder(out_dir)
+
+
+def _save(fig, path: Path) -> None:
+    """Save as PNG inside the record's folder, never through a link planted there."""
+    folder = _folder(path.parent.parent)
+    try:
+        with folder.open(f"{path.parent.name}/{path.name}", "wb") as f:
+            fig.savefig(f, format="png", dpi=130)
+    finally:
+        folder.close()
+
+
 def draw_all(out_dir: Path, summary: dict, trials, environment, invert_y: bool = False) -> list[Path]:
     """Write ``figures/trajectories.png`` and ``figures/theta.png``; return their paths."""
     try:
@@ -21,7 +37,11 @@ def draw_all(out_dir: Path, summary: dict, trials, environment, invert_y: bool =
     except ImportError:
         return []
     fig_dir = Path(out_dir) / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
+    folder = _folder(Path(out_dir))
+    try:
+        folder.mkdir("figures")
+    finally:
+        folder.close()
     return [trajectories(plt, fig_dir, trials, environment, invert_y), theta(plt, fig_dir, summary)]
 
 
@@ -62,7 +82,7 @@ def trajectories(plt, fig_dir: Path, trials, environment, invert_y: bool = False
     ax.set_title("Trajectories")
     path = fig_dir / "trajectories.png"
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    _save(fig, path)
     plt.close(fig)
     return path
 
@@ -84,6 +104,6 @@ def theta(plt, fig_dir: Path, summary: dict) -> Path:
     ax.legend(fontsize=8)
     path = fig_dir / "theta.png"
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    _save(fig, path)
     plt.close(fig)
     return path

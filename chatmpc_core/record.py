@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import platform
+import stat
 import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
@@ -21,6 +23,8 @@ from pathlib import Path
 from typing import Any, Iterable
 
 import yaml
+
+from chatmpc_core.errors import ConfigError, Problem
 
 TRACKED_PACKAGES = (
     "chatmpc",
@@ -49,34 +53,194 @@ def package_versions(extra: Iterable[str] = ()) -> dict[str, str | None]:
     return out
 
 
-def _jsonable(value: Any) -> Any:
+def _jsonable(value: Any, _bad: list | None = None, _path: str = "") -> Any:
+    """``value`` as strict JSON data: arrays as lists, NaN and ±inf as null (their paths are
+    appended to ``_bad``)."""
     if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, float) and value != value:
+        value = value.tolist()
+    if isinstance(value, float) and not math.isfinite(value):
+        if _bad is not None:
+            _bad.append(_path or "value")
         return None
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): _jsonable(v, _bad, f"{_path}.{k}" if _path else str(k)) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [_jsonable(v, _bad, f"{_path}[{i}]") for i, v in enumerate(value)]
     return value
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(_jsonable(data), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+def strict_json(data: Any, **dumps: Any) -> str:
+    """Strict JSON text (RFC 8259: no NaN or Infinity). A non-finite number becomes null and
+    the object gets ``"non_finite": [paths]`` so that the replacement is never silent."""
+    bad: list[str] = []
+    clean = _jsonable(data, bad)
+    if bad and isinstance(clean, dict):
+        clean = {**clean, "non_finite": bad}
+    return json.dumps(clean, allow_nan=False, **dumps)
+
+
+# --- writing only inside the record's folder ----------------------------------------------------
+
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
+_DIR_FLAGS = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | _NOFOLLOW | _CLOEXEC
+
+
+class UnsafeRecordPath(ConfigError):
+    """A path in the record's folder is a link, or not a plain file or folder: refused."""
+
+
+def _refuse(path: Path, what: str) -> UnsafeRecordPath:
+    return UnsafeRecordPath(
+        Problem(f"refusing to write the record: {what}", file=str(path))
+    )
+
+
+def _open_dir(parent_fd: int, name: str, where: Path, create: bool) -> int:
+    if create:
+        try:
+            os.mkdir(name, 0o755, dir_fd=parent_fd)
+        except FileExistsError:
+            pass
+    try:
+        return os.open(name, _DIR_FLAGS, dir_fd=parent_fd)
+    except OSError as exc:
+        if os.path.islink(where):
+            raise _refuse(where, "it is a symbolic link") from None
+        raise _refuse(where, f"not a folder ({exc.strerror})") from None
+
+
+def _check_part(part: str, root: Path) -> None:
+    if part in ("", ".", "..") or "/" in part or "\\" in part or "\x00" in part:
+        raise _refuse(root / part, "a file name must stay inside the record's folder")
+
+
+class SafeFolder:
+    """A folder that files are written into without ever following a link.
+
+    The folder is opened once; every file and subfolder below it is opened relative to it with
+    ``O_NOFOLLOW``, so a symbolic link planted in it (to a file or a folder) is refused, never
+    written through, and a hard link to a file elsewhere is refused too. Names cannot leave it."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        if self.root.is_symlink():
+            raise _refuse(self.root, "the output folder is a symbolic link")
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise _refuse(self.root, "it exists and is not a folder") from None
+        except OSError as exc:
+            raise _refuse(self.root, f"cannot create the output folder ({exc.strerror})") from None
+        try:
+            self.fd = os.open(self.root, _DIR_FLAGS)
+        except OSError as exc:
+            raise _refuse(self.root, f"cannot open the output folder ({exc.strerror})") from None
+
+    def _dir_of(self, rel: str, create: bool = True) -> tuple[int, str, Path]:
+        parts = rel.split("/")
+        for part in parts:
+            _check_part(part, self.root)
+        fd, where = self.fd, self.root
+        for part in parts[:-1]:
+            where = where / part
+            new = _open_dir(fd, part, where, create)
+            if fd != self.fd:
+                os.close(fd)
+            fd = new
+        return fd, parts[-1], where / parts[-1]
+
+    def mkdir(self, rel: str) -> None:
+        fd, name, _ = self._dir_of(rel + "/x")
+        if fd != self.fd:
+            os.close(fd)
+
+    def open(self, rel: str, mode: str = "w", **kwargs: Any):
+        """Open ``rel`` (a ``/``-separated path below the folder) for writing: ``w``, ``a``,
+        ``wb`` or ``ab``. Raises UnsafeRecordPath for a link or anything but a plain file."""
+        if mode not in ("w", "a", "wb", "ab"):
+            raise ValueError(f"mode {mode!r}: the record is written only")
+        fd, name, where = self._dir_of(rel)
+        flags = os.O_WRONLY | os.O_CREAT | _NOFOLLOW | _CLOEXEC | getattr(os, "O_NONBLOCK", 0)
+        if mode.startswith("a"):
+            flags |= os.O_APPEND
+        try:
+            try:
+                file_fd = os.open(name, flags, 0o644, dir_fd=fd)
+            except OSError as exc:
+                if os.path.islink(where):
+                    raise _refuse(where, "it is a symbolic link") from None
+                raise _refuse(where, f"cannot open ({exc.strerror})") from None
+        finally:
+            if fd != self.fd:
+                os.close(fd)
+        info = os.fstat(file_fd)
+        if not stat.S_ISREG(info.st_mode) or info.st_nlink > 1:
+            os.close(file_fd)
+            what = "it is not a plain file" if not stat.S_ISREG(info.st_mode) else "it is a hard link to another file"
+            raise _refuse(where, what)
+        os.set_blocking(file_fd, True)
+        if mode.startswith("w"):
+            os.ftruncate(file_fd, 0)
+        return os.fdopen(file_fd, mode, **kwargs)
+
+    def write_text_atomic(self, rel: str, text: str) -> None:
+        """Replace ``rel`` whole: written to a temporary file first, then renamed over it."""
+        fd, name, where = self._dir_of(rel)
+        try:
+            if os.path.islink(where):
+                raise _refuse(where, "it is a symbolic link")
+            tmp = f".{name}.tmp"
+            try:
+                os.unlink(tmp, dir_fd=fd)  # a stale or planted one: removed, never followed
+            except FileNotFoundError:
+                pass
+            except OSError as exc:
+                raise _refuse(where, f"cannot remove {tmp} ({exc.strerror})") from None
+            flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC
+            try:
+                tmp_fd = os.open(tmp, flags, 0o644, dir_fd=fd)
+            except OSError as exc:
+                raise _refuse(where, f"cannot write ({exc.strerror})") from None
+            with os.fdopen(tmp_fd, "w", encoding="utf-8") as f:
+                f.write(text)
+            os.replace(tmp, name, src_dir_fd=fd, dst_dir_fd=fd)
+        finally:
+            if fd != self.fd:
+                os.close(fd)
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def write_json_atomic(path: Path, data: Any, folder: SafeFolder | None = None) -> None:
+    """Write ``data`` as strict, indented JSON to ``path`` (replaced whole). With ``folder``,
+    ``path`` is relative to it and written without following links."""
+    text = strict_json(data, indent=2, ensure_ascii=False) + "\n"
+    if folder is not None:
+        folder.write_text_atomic(str(path), text)
+        return
+    own = SafeFolder(Path(path).parent)
+    try:
+        own.write_text_atomic(Path(path).name, text)
+    finally:
+        own.close()
 
 
 class RunRecord:
+    """The record of one run, written only inside ``out_dir`` and never through a link."""
+
     def __init__(self, out_dir: Path, config_data: dict, plugins: dict[str, str]) -> None:
         self.dir = Path(out_dir)
-        (self.dir / "trajectories").mkdir(parents=True, exist_ok=True)
+        self.folder = SafeFolder(self.dir)
+        self.folder.mkdir("trajectories")
         self.start = time.time()
-        (self.dir / "config.yaml").write_text(
-            yaml.safe_dump(_jsonable(config_data), sort_keys=False, allow_unicode=True), encoding="utf-8"
-        )
+        with self.folder.open("config.yaml", "w", encoding="utf-8") as f:
+            f.write(yaml.safe_dump(_jsonable(config_data), sort_keys=False, allow_unicode=True))
         write_json_atomic(
-            self.dir / "versions.json",
+            "versions.json",
             {
                 "python": sys.version.split()[0],
                 "platform": platform.platform(),
@@ -84,19 +248,20 @@ class RunRecord:
                 "plugins": plugins,
                 "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(self.start)),
             },
+            self.folder,
         )
-        self._events = open(self.dir / "events.jsonl", "w", encoding="utf-8", buffering=1)
+        self._events = self.folder.open("events.jsonl", "w", encoding="utf-8", buffering=1)
         self._trajectory = None
         self._writer = None
 
     def event(self, kind: str, **data: Any) -> None:
-        row = {"t": round(time.time() - self.start, 6), "event": kind, **_jsonable(data)}
-        self._events.write(json.dumps(row, ensure_ascii=False) + "\n")
+        row = {"t": round(time.time() - self.start, 6), "event": kind, **data}
+        self._events.write(strict_json(row, ensure_ascii=False) + "\n")
 
     def start_trajectory(self, trial: int, columns: list[str]) -> None:
         self.end_trajectory()
-        self._trajectory = open(
-            self.dir / "trajectories" / f"trial_{trial:02d}.csv", "w", newline="", encoding="utf-8"
+        self._trajectory = self.folder.open(
+            f"trajectories/trial_{trial:02d}.csv", "w", newline="", encoding="utf-8"
         )
         self._writer = csv.writer(self._trajectory)
         self._writer.writerow(columns)
@@ -111,8 +276,13 @@ class RunRecord:
             self._trajectory = self._writer = None
 
     def summary(self, data: dict) -> None:
-        write_json_atomic(self.dir / "summary.json", data)
+        write_json_atomic("summary.json", data, self.folder)
+
+    def open(self, rel: str, mode: str = "wb", **kwargs: Any):
+        """A file below the record's folder (e.g. ``figures/theta.png``), opened safely."""
+        return self.folder.open(rel, mode, **kwargs)
 
     def close(self) -> None:
         self.end_trajectory()
         self._events.close()
+        self.folder.close()
