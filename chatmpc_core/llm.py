@@ -9,9 +9,10 @@ hook and built like every component, ``Backend(params, context)``.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from abc import ABC
-from typing import ClassVar, Sequence
+from typing import Any, Callable, ClassVar, Sequence
 
 from chatmpc_core.interfaces import Component
 
@@ -65,6 +66,29 @@ class Deadline:
             raise LLMTimeout(f"{what} did not answer in time")
 
 
+def call_with_deadline(fn: Callable[..., Any], timeout_s: float | None, *args: Any, what: str = "the language model") -> Any:
+    """``fn(*args)`` on a daemon thread; LLMTimeout if it has not returned after ``timeout_s``.
+
+    The caller is never held longer, and a call that never returns neither blocks the next one
+    nor keeps the process from exiting (the thread is a daemon; it ends when ``fn`` does)."""
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["value"] = fn(*args)
+        except BaseException as exc:  # handed to the caller
+            box["error"] = exc
+
+    thread = threading.Thread(target=target, name="chatmpc-llm", daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    if thread.is_alive():
+        raise LLMTimeout(f"{what} did not answer within {timeout_s:g} s")
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
 def match_label(answer: str, labels: Sequence[str]) -> str:
     """The label an answer names exactly (letter case, and quotes, spaces and full stops
     around it, aside); LLMError otherwise. A constrained answer is checked, not interpreted."""
@@ -75,4 +99,4 @@ def match_label(answer: str, labels: Sequence[str]) -> str:
     raise LLMError(f"the model answered {answer[:80]!r}, which is none of {list(labels)}")
 
 
-__all__ = ["LLMBackend", "LLMError", "LLMTimeout", "Deadline", "match_label"]
+__all__ = ["LLMBackend", "LLMError", "LLMTimeout", "Deadline", "call_with_deadline", "match_label"]

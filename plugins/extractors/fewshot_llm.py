@@ -19,7 +19,6 @@ interpreter turns into 'not understood, nothing changed'.
 
 from __future__ import annotations
 
-import concurrent.futures
 import math
 import re
 import threading
@@ -35,7 +34,7 @@ from chatmpc_core.fields import ConfigPath
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.errors import ComponentError
 from chatmpc_core.intents import IntentSpec, describe, load_intents, understood
-from chatmpc_core.llm import LLMBackend, LLMError, LLMTimeout
+from chatmpc_core.llm import LLMBackend, LLMError, LLMTimeout, call_with_deadline
 
 # Out-of-scope demonstrations: an intents file only holds prompts that move θ, and a model that
 # never sees "none" used rarely answers it.
@@ -251,7 +250,6 @@ class FewShotLLMExtractor(IntentExtractor):
             raise ComponentError(f"{path} has no examples for the few-shot extractor", "intents")
         self.retriever = self._retriever()
         self.backend = backend if backend is not None else self._backend()
-        self._executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="chatmpc-llm")
         self._prior: dict[tuple, np.ndarray] = {}
 
     # --- building --------------------------------------------------------------------------------
@@ -395,15 +393,10 @@ class FewShotLLMExtractor(IntentExtractor):
 
     def extract(self, prompt: str) -> Intent:
         """Classify ``prompt`` within ``timeout_s``; raises LLMTimeout or LLMError otherwise."""
-        future = self._executor.submit(self._classify, prompt)
-        try:
-            return future.result(timeout=self.params.timeout_s)
-        except concurrent.futures.TimeoutError:
-            future.cancel()
-            raise LLMTimeout(f"the language model did not answer within {self.params.timeout_s:g} s") from None
+        # On a daemon thread: a stuck model call neither holds later prompts nor the exit.
+        return call_with_deadline(self._classify, self.params.timeout_s, prompt)
 
     def close(self) -> None:
-        self._executor.shutdown(wait=False, cancel_futures=True)
         self.backend.close()
 
 

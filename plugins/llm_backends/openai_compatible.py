@@ -16,11 +16,13 @@ remembered once one works:
 
 from __future__ import annotations
 
+import http.client
 import json
 import os
+import socket
+import threading
 import time
-import urllib.error
-import urllib.request
+import urllib.parse
 from typing import Any, Literal, Sequence
 
 from pydantic import Field, field_validator
@@ -86,32 +88,28 @@ class OpenAICompatibleBackend(LLMBackend):
             left = min(p.timeout_s, deadline.left())
             if left <= 0:
                 raise LLMTimeout(f"{p.base_url} did not answer in time")
-            request = urllib.request.Request(p.base_url + path, data=data, headers=headers, method="POST")
             try:
-                with urllib.request.urlopen(request, timeout=left) as response:
-                    raw = response.read()
-                break
-            except urllib.error.HTTPError as exc:
-                detail = exc.read()[:300].decode(errors="replace")
-                if exc.code in (429,) or exc.code >= 500:
-                    error: LLMError = LLMError(f"{p.base_url}{path}: HTTP {exc.code}: {detail}")
+                status, raw = _http_post(p.base_url + path, data, headers, left)
+                if status < 400:
+                    break
+                detail = raw[:300].decode(errors="replace")
+                if status == 429 or status >= 500:
+                    error: LLMError = LLMError(f"{p.base_url}{path}: HTTP {status}: {detail}")
                 else:
-                    raise _Unsupported(f"{p.base_url}{path}: HTTP {exc.code}: {detail}") from None
+                    raise _Unsupported(f"{p.base_url}{path}: HTTP {status}: {detail}")
             except TimeoutError:
                 error = LLMTimeout(f"{p.base_url}{path} did not answer within {left:.3g} s")
-            except (urllib.error.URLError, ConnectionError, OSError) as exc:
-                reason = getattr(exc, "reason", exc)
-                if isinstance(reason, TimeoutError):
-                    error = LLMTimeout(f"{p.base_url}{path} did not answer within {left:.3g} s")
-                else:
-                    error = LLMError(f"cannot reach {p.base_url}{path}: {reason}")
+            except _TooLarge as exc:
+                raise LLMError(f"{p.base_url}{path}: {exc}") from None
+            except (http.client.HTTPException, ConnectionError, OSError, ValueError) as exc:
+                error = LLMError(f"cannot reach {p.base_url}{path}: {exc or type(exc).__name__}")
             if attempt == p.retries or deadline.left() <= wait:
                 raise error
             time.sleep(wait)
             wait *= 2
         try:
             answer = json.loads(raw)
-        except ValueError:
+        except (ValueError, RecursionError):
             raise LLMError(f"{p.base_url}{path} answered with something that is not JSON") from None
         choices = answer.get("choices") if isinstance(answer, dict) else None
         if not isinstance(choices, list) or not choices:
@@ -143,6 +141,9 @@ class OpenAICompatibleBackend(LLMBackend):
         return self._resolve(Deadline(self.params.timeout_s)) != "choice"
 
     def score(self, prompt: str, continuations: Sequence[str], timeout_s: float | None = None) -> list[float]:
+        return _checked(self._score, prompt, continuations, timeout_s)
+
+    def _score(self, prompt: str, continuations: Sequence[str], timeout_s: float | None) -> list[float]:
         deadline = Deadline(timeout_s)
         mode = self._resolve(deadline)
         if mode == "completions":
@@ -152,6 +153,9 @@ class OpenAICompatibleBackend(LLMBackend):
         raise LLMError(f"{self.params.base_url} gives no log-probabilities; only choice works")
 
     def choose(self, prompt: str, labels: Sequence[str], timeout_s: float | None = None) -> str:
+        return _checked(self._choose, prompt, labels, timeout_s)
+
+    def _choose(self, prompt: str, labels: Sequence[str], timeout_s: float | None) -> str:
         deadline = Deadline(timeout_s)
         if self._resolve(deadline) != "choice":
             return super().choose(prompt, labels, deadline.left())
@@ -259,6 +263,75 @@ class OpenAICompatibleBackend(LLMBackend):
                 raise LLMError("the answer's label is not a string")
         chosen = match_label(text, names)
         return labels[names.index(chosen)]
+
+
+def _checked(method, *args):
+    """A malformed answer (wrong types or shapes anywhere in it) is an LLMError, never a crash."""
+    try:
+        return method(*args)
+    except LLMError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError, RecursionError) as exc:
+        raise LLMError(f"the server's answer is malformed ({type(exc).__name__}: {exc})") from None
+
+
+MAX_RESPONSE_BYTES = 8 << 20
+"""Largest answer read from a server; a longer one is an error (a server flooding garbage)."""
+
+
+class _TooLarge(Exception):
+    pass
+
+
+def _http_post(url: str, data: bytes, headers: dict, timeout_s: float) -> tuple[int, bytes]:
+    """POST and read the whole answer within ``timeout_s`` in total: (status, body).
+
+    A watchdog closes the socket at the deadline, so neither a server that never answers nor
+    one that trickles its headers or body a byte at a time holds the caller past it (a per-read
+    timeout alone would). Raises TimeoutError at the deadline."""
+    parts = urllib.parse.urlsplit(url)
+    cls = http.client.HTTPSConnection if parts.scheme == "https" else http.client.HTTPConnection
+    conn = cls(parts.hostname, parts.port, timeout=timeout_s)
+    end = time.monotonic() + timeout_s
+    fired = threading.Event()
+
+    def abort() -> None:
+        fired.set()
+        sock = conn.sock
+        if sock is not None:
+            try:
+                sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+
+    timer = threading.Timer(timeout_s, abort)
+    timer.daemon = True  # never keeps the process alive
+    timer.start()
+    try:
+        target = parts.path + (f"?{parts.query}" if parts.query else "")
+        conn.request("POST", target or "/", body=data, headers=headers)
+        response = conn.getresponse()
+        chunks, size = [], 0
+        while True:
+            if time.monotonic() >= end:
+                raise TimeoutError("the answer took too long")
+            chunk = response.read1(65536)
+            if not chunk:
+                break
+            size += len(chunk)
+            if size > MAX_RESPONSE_BYTES:
+                raise _TooLarge(f"the answer is longer than {MAX_RESPONSE_BYTES} bytes")
+            chunks.append(chunk)
+        if fired.is_set():
+            raise TimeoutError("the answer took too long")
+        return response.status, b"".join(chunks)
+    except (OSError, http.client.HTTPException, ValueError):
+        if fired.is_set() or time.monotonic() >= end:
+            raise TimeoutError("the answer took too long") from None
+        raise
+    finally:
+        timer.cancel()
+        conn.close()
 
 
 def path_score(label: str, steps: Sequence[tuple[str, float, dict[str, float]]]) -> float:

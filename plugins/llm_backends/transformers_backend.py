@@ -23,7 +23,7 @@ from pydantic import Field, model_validator
 
 from chatmpc_core import Params, hookimpl
 from chatmpc_core.errors import ComponentError
-from chatmpc_core.llm import Deadline, LLMBackend, LLMError
+from chatmpc_core.llm import Deadline, LLMBackend, LLMError, LLMTimeout
 
 
 class TransformersParams(Params):
@@ -237,12 +237,17 @@ class TransformersBackend(LLMBackend):
             return []
         deadline = Deadline(timeout_s)
         ids, conts = self._encode(prompt, continuations)
-        with self._lock:
-            try:
-                return self._score(ids, conts, deadline)
-            except BaseException:
-                self._ids, self._cache = [], None
-                raise
+        # The whole request has one deadline, waiting for an earlier request included.
+        left = deadline.left()
+        if not self._lock.acquire(timeout=-1 if left == float("inf") else max(left, 0.0)):
+            raise LLMTimeout("the language model is busy with an earlier request")
+        try:
+            return self._score(ids, conts, deadline)
+        except BaseException:
+            self._ids, self._cache = [], None
+            raise
+        finally:
+            self._lock.release()
 
     def _score(self, ids: list[int], conts: list[list[int]], deadline: Deadline) -> list[float]:
         torch = self._torch
