@@ -76,7 +76,15 @@ def strict_json(data: Any, **dumps: Any) -> str:
     clean = _jsonable(data, bad)
     if bad and isinstance(clean, dict):
         clean = {**clean, "non_finite": bad}
-    return json.dumps(clean, allow_nan=False, **dumps)
+    text = json.dumps(clean, allow_nan=False, **dumps)
+    # Line breaks other than \n are escaped too, so a JSON-lines reader that splits at every
+    # Unicode line break (str.splitlines) still sees one object per line.
+    for ch in _LINE_BREAKS:
+        text = text.replace(ch, f"\\u{ord(ch):04x}")
+    return text
+
+
+_LINE_BREAKS = "\x85\u2028\u2029"
 
 
 # --- writing only inside the record's folder ----------------------------------------------------
