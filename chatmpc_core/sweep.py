@@ -33,6 +33,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 
 from chatmpc_core.config import ComponentBlock, RawConfig, load_raw, merge, problems_from
 from chatmpc_core.errors import ComponentError, ConfigError, Problem
+from chatmpc_core.fields import Bound
 from chatmpc_core.interfaces import Context, ParameterSpec, Params, User
 from chatmpc_core.simulated import BEHAVIOUR_SALT, batch_marker, has_randomness, uniforms
 from chatmpc_core import theory
@@ -84,7 +85,13 @@ def _value(value: Any, nested: bool = False) -> Any:
     if value is None and not nested:
         return None
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):
+            raise ValueError(f"must be a finite number, got {value:.6g}")
+        return number
     if isinstance(value, Draw):
         return value
     if isinstance(value, dict) and set(value) & {"uniform", "loguniform", "choice", "shared"}:
@@ -102,8 +109,8 @@ def _value(value: Any, nested: bool = False) -> Any:
 class ParameterEntry(Params):
     name: str
     initial: float = 0.0
-    lower: float = -math.inf
-    upper: float = math.inf
+    lower: Bound = -math.inf
+    upper: Bound = math.inf
 
 
 class Block(Params):

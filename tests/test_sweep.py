@@ -247,7 +247,7 @@ def test_mistakes_in_a_sweep_file_name_file_line_and_field(tmp_path, chatmpc):
     assert "bad.yaml:7: blocks[0].draws: Input should be greater than or equal to 1" in text
     assert "bad.yaml:8: blocks[1].grid.user.chose: unknown field" in text
     assert "bad.yaml:9: blocks[2].user.type: unknown user 'nobody'" in text
-    assert "bad.yaml:10: blocks[3].epsilon: Value error, bad draw" in text and "positive bounds" in text
+    assert "bad.yaml:10: blocks[3].epsilon: bad draw" in text and "positive bounds" in text
     assert text.count("bad.yaml:3: user.choose: Input should be 'all', 'first', 'random' or 'cycle'") == 1
     result = chatmpc("sweep", bad, "--out", tmp_path / "out")
     assert result.returncode == 2 and "bad.yaml:7" in result.stderr and "Traceback" not in result.stderr
