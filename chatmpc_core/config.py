@@ -322,7 +322,14 @@ ALLOW_PATH_ENV = "CHATMPC_ALLOW_PATH"
 def packaged_config_roots() -> tuple[Path, ...]:
     """The configs that come with the package."""
     here = Path(__file__).resolve().parent
-    return tuple(p for p in (here / "configs", here.parent / "configs") if p.is_dir())
+    found = [here / "configs", here.parent / "configs"]
+    try:
+        from chatmpc_core.resources import root
+
+        found.append(root())
+    except ImportError:
+        pass
+    return tuple(dict.fromkeys(p for p in found if p.is_dir()))
 
 
 def extra_roots() -> tuple[Path, ...]:
@@ -366,7 +373,7 @@ def load_raw(path: str | Path, _chain: tuple[Path, ...] = (), roots: tuple[Path,
         raise ConfigError(Problem("must be a path or a list of paths", str(path), line, "extends"))
     merged = RawConfig({}, {}, [], roots)
     for parent in parent_list:
-        target = path.parent / Path(parent).expanduser()
+        target = resolve_config_path(path.parent, parent)
         try:
             confine(target, roots)
         except PathNotAllowed as exc:
@@ -385,6 +392,14 @@ def _experiment_keys() -> set[str]:
     if not _EXPERIMENT_KEYS:
         _EXPERIMENT_KEYS.update(ExperimentConfig.model_fields)
     return _EXPERIMENT_KEYS
+
+
+def resolve_config_path(folder: Path, name: str) -> Path:
+    """Where ``extends: NAME`` in a file of ``folder`` points: ``chatmpc:FILE`` is a bundled
+    config (installed with the package), anything else is relative to ``folder``."""
+    from chatmpc_core.resources import bundled
+
+    return bundled(name) or folder / name
 
 
 def merge(base: Any, override: Any) -> Any:

@@ -96,7 +96,9 @@ def confine(path: Path, roots: Iterable[Path] | None) -> Path:
 
 
 def _nonempty(value: Any) -> Any:
-    if value is None or (isinstance(value, (str, Path)) and not str(value).strip()):
+    if isinstance(value, Path):
+        value = str(value)
+    if value is None or (isinstance(value, str) and not value.strip()):
         raise ValueError("must be a path to a file, not empty")
     return value
 
@@ -109,8 +111,9 @@ def _confined(value: Any, info: ValidationInfo) -> Any:
     return value
 
 
-ConfigPath = Annotated[Path, BeforeValidator(_nonempty), AfterValidator(_confined)]
-"""A file a config names, relative to that config: non-empty and inside the allowed roots."""
+ConfigPath = Annotated[str, BeforeValidator(_nonempty), AfterValidator(_confined)]
+"""A file a config names, relative to that config (or ``chatmpc:NAME``, a bundled one), kept as
+the text given, for ``Context.resolve``: non-empty and inside the allowed roots."""
 
 
 __all__ = [
