@@ -289,6 +289,13 @@ def test_allow_path_lets_a_chosen_folder_in(tree):
     assert code == 0, out
 
 
+def test_bundled_configs_are_allowed_from_any_folder(tree):
+    cfg = write(tree / "outside" / "mine.yaml", "extends: chatmpc:navigation_env_a_regex.yaml\n"
+                "extractor: {type: regex, intents: 'chatmpc:intents/navigation.yaml'}\n")
+    code, out = cli("validate", cfg, env={"CHATMPC_ALLOW_PATH": ""})
+    assert code == 0, out
+
+
 def test_empty_and_folder_paths_name_the_field(tree):
     code, out = cli("validate", NAV, "--set", "extractor.intents=''")
     assert code == 2 and any("extractor.intents: must be a path" in p for p in problems(out)), out
