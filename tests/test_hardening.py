@@ -72,6 +72,8 @@ def tree(tmp_path):
         (NAV, "controller.solver_options={tol_gap_abs: .nan}", "controller.solver_options.tol_gap_abs"),
         (NAV, "seed=-1", "seed"),
         (NAV, "runtime.path_samples=100000000000", "runtime.path_samples"),
+        (NAV, "controller.horizon=100000000", "controller.horizon"),
+        (DRIVE, "controller.samples=1000000000", "controller.samples"),
     ],
 )
 def test_non_finite_and_out_of_range_numbers_are_exit_2_naming_the_field(config, setting, field):

@@ -85,7 +85,7 @@ _DEFAULT_SOLVER_OPTIONS = {"verbose": False, "max_threads": 1}
 
 
 class CbfMpcParams(Params):
-    horizon: int = Field(20, ge=1, description="Prediction horizon H in steps.")
+    horizon: int = Field(20, ge=1, le=1000, description="Prediction horizon H in steps.")
     stage_state_weight: float = Field(
         1.0, ge=0, description="Weight of |x - x_goal|² on every predicted state x(k+1..k+H)."
     )

@@ -49,8 +49,8 @@ _PAPER_OFFSETS = {"left_front": (10.0, -0.2), "front": (20.0, 0.0), "right_front
 
 
 class MppiParams(Params):
-    samples: int = Field(500, ge=1, description="Number of sampled steering sequences N.")
-    horizon: int = Field(50, ge=2, description="Prediction horizon H in steps.")
+    samples: int = Field(500, ge=1, le=1_000_000, description="Number of sampled steering sequences N.")
+    horizon: int = Field(50, ge=2, le=10_000, description="Prediction horizon H in steps.")
     sigma: float = Field(0.5, gt=0, description="Standard deviation σ of the steering noise (rad).")
     temperature: float = Field(1.0, gt=0, description="Temperature T of the weights exp(-J/T).")
     w_obs: float = Field(1000.0, ge=0, description="Weight w_obs of the obstacle term.")
@@ -80,7 +80,7 @@ class MppiParams(Params):
         "cpu", description="Torch device ('cpu', 'cuda', 'cuda:1', or 'auto': a GPU if present)."
     )
     chunk: int = Field(
-        2048, ge=1, description="numpy: samples costed at a time, so the buffers stay in cache."
+        2048, ge=1, le=1_000_000, description="numpy: samples costed at a time, so the buffers stay in cache."
     )
     predict_plan: bool = Field(
         False, description="Return the plan's predicted positions in Action.plan (costs ~5%)."

@@ -49,7 +49,7 @@ class OpenAIParams(Params):
         "JSON schema, vLLM's guided_choice, or a llama.cpp grammar.",
     )
     top_logprobs: int = Field(20, ge=1, le=20, description="Alternatives per token in chat mode.")
-    max_answer_tokens: int = Field(16, ge=1, description="Longest answer in chat and choice modes.")
+    max_answer_tokens: int = Field(16, ge=1, le=4096, description="Longest answer in chat and choice modes.")
     timeout_s: float = Field(10.0, gt=0, description="Longest wait for one HTTP request.")
     retries: int = Field(1, ge=0, le=5, description="Retries after a connection error or 5xx/429.")
     retry_backoff_s: float = Field(0.2, ge=0, description="Wait before the first retry; doubles.")
