@@ -67,6 +67,7 @@ class Builder:
             environment=environment_of(config),
             seed=config.seed,
             base_dirs=tuple(dict.fromkeys(f.parent for f in raw.files)),
+            roots=raw.roots,
             builder=self.components,
         )
         self.built: dict[str, Any] = {}

@@ -89,6 +89,7 @@ until it is feasible again.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Literal, Sequence
 
@@ -125,7 +126,7 @@ _RESCUE_ITERATIONS = 4
 
 
 class CbfMpcParams(Params):
-    horizon: int = Field(20, ge=1, description="Prediction horizon H in steps.")
+    horizon: int = Field(20, ge=1, le=1000, description="Prediction horizon H in steps.")
     stage_state_weight: float = Field(
         1.0, ge=0, description="Weight of |x - x_goal|² on every predicted state x(k+1..k+H)."
     )
@@ -216,10 +217,15 @@ def _clarabel_settings(options: dict[str, Any]):
 
     settings = clarabel.DefaultSettings()
     for key, value in options.items():
+        default = getattr(settings, key, None)
+        if isinstance(value, float) and not (math.isfinite(value) or (key == "time_limit" and value > 0)):
+            raise ComponentError(f"must be a finite number, got {value}", f"solver_options.{key}")
+        if isinstance(value, int) and not isinstance(value, bool) and isinstance(default, int) and value < 0:
+            raise ComponentError(f"must be 0 or more, got {value}", f"solver_options.{key}")
         try:
             setattr(settings, key, value)
-        except (AttributeError, TypeError) as exc:
-            raise ComponentError(f"invalid Clarabel setting {key}={value!r}: {exc}", "solver_options") from exc
+        except (AttributeError, TypeError, ValueError, OverflowError) as exc:
+            raise ComponentError(f"invalid Clarabel setting {value!r}: {exc}", f"solver_options.{key}") from None
     return settings
 
 
