@@ -35,6 +35,7 @@ from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.errors import ComponentError
 from chatmpc_core.intents import IntentSpec, describe, load_intents, understood
 from chatmpc_core.llm import LLMBackend, LLMError, LLMTimeout
+from chatmpc_plugins.extractors.embedding import load_embedder
 
 # Out-of-scope demonstrations: an intents file only holds prompts that move θ, and a model that
 # never sees "none" used rarely answers it.
@@ -195,37 +196,11 @@ class _Embedding:
     """Cosine similarity of sentence embeddings."""
 
     def __init__(self, texts: Sequence[str], model_ref: str, context) -> None:
-        from sentence_transformers import SentenceTransformer
-        from transformers.utils import logging as hf_logging
-
-        hf_logging.disable_progress_bar()  # a bar per load would clutter the command's output
-        folder = self._folder(model_ref, context)
-        self.model = SentenceTransformer(str(folder), device="cpu", local_files_only=True)
-        self.matrix = self.model.encode(list(texts), normalize_embeddings=True, convert_to_numpy=True)
-
-    @staticmethod
-    def _folder(ref: str, context) -> Path:
-        path = context.resolve(ref)
-        if path.is_dir():
-            return path
-        from importlib import metadata
-
-        try:
-            dist = metadata.distribution(ref)
-        except metadata.PackageNotFoundError:
-            raise ComponentError(
-                f"embedder {ref!r} is neither a folder nor an installed package", "embedder"
-            ) from None
-        marks = sorted(
-            (Path(str(f)) for f in dist.files or [] if Path(str(f)).name == "modules.json"),
-            key=lambda p: len(p.parts),
-        )
-        if not marks:
-            raise ComponentError(f"package {ref!r} ships no sentence-transformers model", "embedder")
-        return Path(dist.locate_file(marks[0])).parent
+        self.model = load_embedder(model_ref, context, field="embedder", packages=True)
+        self.matrix = self.model.encode(list(texts))
 
     def similarities(self, text: str) -> np.ndarray:
-        q = self.model.encode([text], normalize_embeddings=True, convert_to_numpy=True)[0]
+        q = self.model.encode([text])[0]
         return self.matrix @ q
 
 

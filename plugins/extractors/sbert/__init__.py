@@ -1,0 +1,1 @@
+"""The parts of the sbert_knn extractor: lexicon, classifiers, data files."""

@@ -1,0 +1,194 @@
+"""The classifiers behind sbert_knn: factored (group × direction), a flat logistic regression,
+and the paper's k nearest neighbours. Each scores a prompt from its text and its embedding."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from chatmpc_core.intents import IntentSpec
+from chatmpc_plugins.extractors.sbert.lexicon import Vocabulary
+
+
+@dataclass(frozen=True)
+class Linear:
+    """A fitted logistic regression kept as matrices: a prompt costs one product, no sklearn call."""
+
+    coef: np.ndarray
+    intercept: np.ndarray
+
+    @classmethod
+    def fit(cls, X: np.ndarray, y: np.ndarray, C: float) -> "Linear":
+        from sklearn.linear_model import LogisticRegression
+
+        model = LogisticRegression(C=C, max_iter=2000).fit(X, y)
+        return cls(model.coef_.astype(np.float32), model.intercept_.astype(np.float32))
+
+    def logits(self, x: np.ndarray) -> np.ndarray:
+        return self.coef @ x + self.intercept
+
+    def proba(self, x: np.ndarray) -> np.ndarray:
+        z = self.logits(x)
+        if z.shape[0] == 1:  # binary: the probability of the second class
+            p = 1.0 / (1.0 + np.exp(-z[0]))
+            return np.array([1.0 - p, p])
+        z = np.exp(z - z.max())
+        return z / z.sum()
+
+
+@dataclass
+class TrainingSet:
+    intents: list[IntentSpec]
+    texts: list[str]
+    labels: np.ndarray
+    """Index into ``intents`` per example."""
+    embeddings: np.ndarray
+    none_texts: list[str]
+    none_embeddings: np.ndarray
+
+
+class Classifier(Protocol):
+    def scores(self, text: str, e: np.ndarray) -> tuple[np.ndarray, float]:
+        """Probability of each intent, and of 'none' (out of scope)."""
+
+
+def _support(intent: IntentSpec) -> tuple[str, ...]:
+    return tuple(sorted(p for p, sign in intent.marker.items() if sign))
+
+
+def _opposite(a: IntentSpec, b: IntentSpec) -> bool:
+    return _support(a) == _support(b) and all(a.marker[p] == -b.marker[p] for p in _support(a))
+
+
+class Factored:
+    """Group (which parameters) × direction (which sign), both logistic regressions.
+
+    The constants were chosen on the development sets and by cross-validation over the
+    examples (docs/intents.md)."""
+
+    EMBEDDING_WEIGHT = 3.0  # the embedding block's scale next to the 0/1 word features
+    C_GROUP = 10.0
+    C_DIRECTION = 10.0
+    C_DIRECTION_EMBEDDING = 10.0
+    EMBEDDING_VOTE = 0.3  # share of the embedding model in the direction's log-odds
+    GROUP_WORD_PAIRS = True
+
+    def __init__(self, data: TrainingSet) -> None:
+        self.n = len(data.intents)
+        self.vocab = Vocabulary(data.texts)
+        supports = [_support(i) for i in data.intents]
+        self.groups = list(dict.fromkeys(supports))
+        self.group_of = np.array([self.groups.index(s) for s in supports])
+        example_group = self.group_of[data.labels]
+
+        X = np.vstack([
+            self._group_features(t, e)
+            for t, e in zip([*data.texts, *data.none_texts], np.vstack([data.embeddings, data.none_embeddings]))
+        ])
+        y = np.r_[example_group, np.full(len(data.none_texts), len(self.groups))]
+        self.group_model = Linear.fit(X, y, self.C_GROUP) if len(set(y.tolist())) > 1 else None
+        self.has_none = bool(data.none_texts)
+
+        # Two intents that move the same parameters in opposite ways form a pair, its "up" side
+        # the one raising the first parameter; all pairs share one direction model. Any other
+        # group of several intents gets a classifier of its own.
+        self.pairs: dict[int, tuple[int, int]] = {}
+        self.within: dict[int, tuple[np.ndarray, Linear]] = {}
+        texts = np.array(data.texts, dtype=object)
+        for g, support in enumerate(self.groups):
+            members = np.flatnonzero(self.group_of == g)
+            if len(members) == 2 and _opposite(*(data.intents[m] for m in members)):
+                up = members[0] if data.intents[members[0]].marker[support[0]] > 0 else members[1]
+                self.pairs[g] = (int(up), int(members[0] + members[1] - up))
+            elif len(members) > 1:
+                sel = example_group == g
+                X = np.vstack([self._within_features(t, e) for t, e in zip(texts[sel], data.embeddings[sel])])
+                self.within[g] = (members, Linear.fit(X, data.labels[sel], self.C_DIRECTION))
+        self.pair_slot = {g: j for j, g in enumerate(self.pairs)}
+        self.centres = {g: data.embeddings[example_group == g].mean(axis=0) for g in self.pairs}
+        if self.pairs:
+            sel = np.isin(example_group, list(self.pairs))
+            groups, labels = example_group[sel], data.labels[sel]
+            y = np.array([int(label == self.pairs[g][0]) for g, label in zip(groups, labels)])
+            words = np.vstack([self._direction_features(t, g) for t, g in zip(texts[sel], groups)])
+            centred = data.embeddings[sel] - np.vstack([self.centres[g] for g in groups])
+            self.direction_words = Linear.fit(words, y, self.C_DIRECTION)
+            self.direction_embedding = Linear.fit(centred, y, self.C_DIRECTION_EMBEDDING)
+
+    def _group_features(self, text: str, e: np.ndarray) -> np.ndarray:
+        parts = [self.EMBEDDING_WEIGHT * e, self.vocab.vector(text, signed=False)]
+        if self.GROUP_WORD_PAIRS:
+            parts.append(self.vocab.pair_vector(text))
+        return np.concatenate(parts)
+
+    def _direction_features(self, text: str, group: int) -> np.ndarray:
+        # A block shared by all pairs for what their words have in common, and one per pair for
+        # what a word means only there.
+        words = self.vocab.vector(text, signed=True)
+        blocks = [np.zeros_like(words)] * len(self.pairs)
+        blocks[self.pair_slot[group]] = words
+        return np.concatenate([words, *blocks])
+
+    def _within_features(self, text: str, e: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.vocab.vector(text, signed=True), e])
+
+    def _up(self, text: str, e: np.ndarray, group: int) -> float:
+        z = (1 - self.EMBEDDING_VOTE) * self.direction_words.logits(self._direction_features(text, group))[0]
+        z += self.EMBEDDING_VOTE * self.direction_embedding.logits(e - self.centres[group])[0]
+        return float(1.0 / (1.0 + np.exp(-z)))
+
+    def scores(self, text: str, e: np.ndarray) -> tuple[np.ndarray, float]:
+        if self.group_model is None:
+            group_p = np.ones(1)
+        else:
+            group_p = self.group_model.proba(self._group_features(text, e))
+        p = np.zeros(self.n)
+        for g in range(len(self.groups)):
+            if g in self.pairs:
+                up, down = self.pairs[g]
+                p_up = self._up(text, e, g)
+                p[up], p[down] = group_p[g] * p_up, group_p[g] * (1 - p_up)
+            elif g in self.within:
+                members, model = self.within[g]
+                p[members] = group_p[g] * model.proba(self._within_features(text, e))
+            else:
+                p[self.group_of == g] = group_p[g]
+        p_none = float(group_p[-1]) if self.has_none and self.group_model is not None else 0.0
+        return p, p_none
+
+
+class FlatLogReg:
+    """One logistic regression over the intents (and 'none') on the embedding alone."""
+
+    C = 10.0
+
+    def __init__(self, data: TrainingSet) -> None:
+        self.n = len(data.intents)
+        X = np.vstack([data.embeddings, data.none_embeddings])
+        y = np.r_[data.labels, np.full(len(data.none_texts), self.n)]
+        self.classes = sorted(set(y.tolist()))
+        self.model = Linear.fit(X, y, self.C) if len(self.classes) > 1 else None
+
+    def scores(self, text: str, e: np.ndarray) -> tuple[np.ndarray, float]:
+        full = np.zeros(self.n + 1)
+        full[self.classes] = self.model.proba(e) if self.model else 1.0
+        return full[: self.n], float(full[self.n])
+
+
+class Knn:
+    """The paper's classifier: the k nearest examples by cosine vote, weighted by similarity."""
+
+    def __init__(self, data: TrainingSet, k: int) -> None:
+        self.n = len(data.intents)
+        self.vectors = np.vstack([data.embeddings, data.none_embeddings])
+        self.labels = np.r_[data.labels, np.full(len(data.none_texts), self.n)]
+        self.k = min(k, len(self.labels))
+
+    def scores(self, text: str, e: np.ndarray) -> tuple[np.ndarray, float]:
+        sims = self.vectors @ e
+        near = np.argsort(-sims)[: self.k]
+        votes = np.bincount(self.labels[near], weights=np.maximum(sims[near], 1e-6), minlength=self.n + 1)
+        votes = votes / votes.sum()
+        return votes[: self.n], float(votes[self.n])
