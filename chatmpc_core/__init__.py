@@ -15,6 +15,7 @@ _EXPORTS = {
         name: "chatmpc_core.interfaces"
         for name in (
             "Action",
+            "Clarification",
             "Component",
             "Context",
             "Controller",
@@ -24,6 +25,7 @@ _EXPORTS = {
             "Marker",
             "Obstacle",
             "Observation",
+            "Option",
             "ParameterSpec",
             "ParameterUpdater",
             "Params",

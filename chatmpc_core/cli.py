@@ -200,11 +200,11 @@ def interpret(
 @guarded
 def eval_intents(
     config: Path = typer.Argument(..., help="Experiment YAML file (its extractor is evaluated)."),
-    dataset: Path = typer.Argument(..., help="Labelled prompts: one 'intent<TAB>prompt' per line; intent 'none' = out of scope."),
+    dataset: Path = typer.Argument(..., help="Labelled prompts: one 'intent<TAB>prompt' or 'vase=-1,toy=+1<TAB>prompt' per line; 'none' = out of scope."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     overrides: Optional[List[str]] = SetOption,
 ):
-    """Accuracy, per-intent confusion, out-of-scope rejection and latency of an extractor."""
+    """Accuracy, exact markers, wrong signs, confusion, questions, rejection and latency of an extractor."""
     from chatmpc_core.evaluation import evaluate, format_report
 
     result = evaluate(config, dataset, overrides)

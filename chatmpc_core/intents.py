@@ -12,6 +12,7 @@ One YAML file serves every extractor: learned ones read ``examples``, the regex 
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Sequence
 
@@ -19,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from chatmpc_core.config import RawConfig, problems_from, read_yaml
 from chatmpc_core.errors import ConfigError, Problem
-from chatmpc_core.interfaces import Intent
+from chatmpc_core.interfaces import Clarification, Intent, Marker, Option
 
 
 class IntentSpec(BaseModel):
@@ -94,4 +95,150 @@ def understood(intent: IntentSpec, prompt: str, confidence: float) -> Intent:
         confidence=float(confidence),
         understood=True,
         description=describe(intent),
+    )
+
+
+# --- several components, and questions asked back ------------------------------------------------
+
+# Words that say which way a distance or an amount should go. An option whose wording uses a word
+# of a group is chosen by any word of that group ("further" picks "Keeping more distance ...").
+MORE_WORDS = ("more", "further", "farther", "away", "wider", "bigger", "larger", "distance", "back")
+LESS_WORDS = ("less", "closer", "nearer", "near", "close", "tighter", "smaller", "fewer")
+ORDINALS = (
+    ("first", "1", "one", "former", "1st"),
+    ("second", "2", "two", "latter", "2nd"),
+    ("third", "3", "three", "3rd"),
+    ("fourth", "4", "four", "4th"),
+)
+_NEGATIONS = {"not", "don't", "dont", "never", "neither", "nor", "isn't", "no-one"}
+_STOP = {
+    "the", "a", "an", "to", "of", "from", "on", "in", "at", "by", "for", "and", "or", "it",
+    "robot", "keeping", "allowing", "with", "its", "into", "that", "this", "is",
+}
+MAX_ANSWER_WORDS = 8
+"""Longer replies to a question are read as sentences (by the extractor), not as answer words."""
+
+
+def _words(text: str) -> list[str]:
+    return re.findall(r"[a-z0-9][a-z0-9'_-]*", text.lower())
+
+
+def _lower_first(text: str) -> str:
+    return text[:1].lower() + text[1:] if text[:2] != text[:2].upper() else text
+
+
+def _sentence(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
+def _find(intents: Sequence[IntentSpec], param: str, sign: int) -> IntentSpec | None:
+    """The intent that moves ``param`` by ``sign``, preferring one that moves nothing else."""
+    found = [i for i in intents if i.marker.get(param) == sign]
+    return min(found, key=lambda i: sum(1 for v in i.marker.values() if v), default=None)
+
+
+def _options(labels: Sequence[str], markers: Sequence[dict[str, int]], extra: Sequence[Sequence[str]]) -> tuple[Option, ...]:
+    """Options with their answer words: ordinals, the given words, and words of the label that no
+    other label has ('vase' when the other option speaks of the toy)."""
+    words = [set(_words(label)) - _STOP for label in labels]
+    out = []
+    for i, (label, marker) in enumerate(zip(labels, markers)):
+        mine = set(extra[i])
+        for group in (MORE_WORDS, LESS_WORDS):
+            if words[i] & set(group):
+                mine |= set(group)
+        mine |= {w for w in words[i] if len(w) > 2 and all(w not in o for j, o in enumerate(words) if j != i)}
+        out.append([label, marker, mine | set(ORDINALS[i] if i < len(ORDINALS) else ())])
+    # A word that would pick two options picks neither.
+    chosen = [set(row[2]) for row in out]
+    for i, row in enumerate(out):
+        row[2] = chosen[i] - set().union(*(c for j, c in enumerate(chosen) if j != i))
+    return tuple(Option(label, dict(marker), tuple(sorted(ans))) for label, marker, ans in out)
+
+
+def direction_question(
+    param: str, intents: Sequence[IntentSpec], known: Marker | None = None
+) -> Clarification:
+    """The question for a parameter whose direction the prompt leaves open, worded from the
+    intents that move it: "More distance from the vase, or less?" when an intent says "more
+    ...", else "<one intent>, or <the other>?"; an option without an intent reads
+    "<the other intent>: more, or less?". ``known``: the components the prompt did settle,
+    kept in both options' markers."""
+    base = {k: int(v) for k, v in (known or {}).items() if v and k != param}
+    found = {s: _find(intents, param, s) for s in (1, -1)}
+    text = {s: (describe(i) if i is not None else "") for s, i in found.items()}
+    # The option worded with "more ..." first, so the question can say "more ..., or less?".
+    order = sorted((1, -1), key=lambda s: (not (set(_words(text[s])) & set(MORE_WORDS)), -s))
+    first, second = order
+    markers = [{**base, param: first}, {**base, param: second}]
+    if text[first] and text[second]:
+        lowered = text[first].lower()
+        at = re.search(r"\bmore\b", lowered)
+        if at:
+            phrase = _sentence(text[first][at.start():])
+            question = f"{phrase}, or less?"
+            labels = [phrase, _sentence(text[second])]
+            extra = [("more",), ("less",)]
+        else:
+            question = f"{_sentence(text[first])}, or {_lower_first(text[second])}?"
+            labels = [_sentence(text[first]), _sentence(text[second])]
+            extra = [(), ()]
+    else:
+        said = text[first] or text[second] or f"changing {param}"
+        question = f"{_sentence(said)}: more, or less?"
+        more, less = (1, -1) if found[1] is not None or not found[-1] else (-1, 1)
+        markers = [{**base, param: more}, {**base, param: less}]
+        labels = [f"More: {_lower_first(said)}", f"Less: {_lower_first(said)}"]
+        extra = [("more", "yes"), ("less",)]
+    return Clarification(question, _options(labels, markers, extra))
+
+
+def which_question(candidates: Sequence[IntentSpec]) -> Clarification:
+    """The question when two (or more) intents fit a prompt about equally well:
+    "Keeping more distance from the vase, or keeping more distance from the toy?"."""
+    labels = [_sentence(describe(i)) for i in candidates]
+    if len(labels) == 2:
+        question = f"{labels[0]}, or {_lower_first(labels[1])}?"
+    else:
+        question = ", ".join(labels[:-1]) + f", or {_lower_first(labels[-1])}?"
+    return Clarification(question, _options(labels, [dict(i.marker) for i in candidates], [() for _ in labels]))
+
+
+def pick_option(clarification: Clarification, reply: str) -> Option | None:
+    """The option a short reply chooses ("more", "further", "the second", "2"), or None when
+    the reply is long, negated, or fits no option or several."""
+    words = _words(reply)
+    if not words or len(words) > MAX_ANSWER_WORDS or _NEGATIONS & set(words):
+        return None
+    hits = [o for o in clarification.options if set(words) & {a.lower() for a in o.answers}]
+    return hits[0] if len(hits) == 1 else None
+
+
+def combine(
+    prompt: str, matched: Sequence[IntentSpec], intents: Sequence[IntentSpec], confidence: float
+) -> Intent:
+    """The answer for a prompt that means every one of ``matched`` (one per clause or object):
+    their markers together, or a question when two of them move one parameter both ways."""
+    unique = list({i.name: i for i in matched}.values())
+    if not unique:
+        return Intent.not_understood(prompt, confidence)
+    if len(unique) == 1:
+        return understood(unique[0], prompt, confidence)
+    signs: dict[str, set[int]] = {}
+    for intent in unique:
+        for k, v in intent.marker.items():
+            if v:
+                signs.setdefault(k, set()).add(v)
+    torn = [k for k, s in signs.items() if len(s) > 1]
+    settled = {k: next(iter(s)) for k, s in signs.items() if len(s) == 1}
+    if torn:
+        return Intent.asking(prompt, direction_question(torn[0], intents, settled), confidence)
+    parts = [describe(i) for i in unique]
+    return Intent(
+        prompt=prompt,
+        name="+".join(i.name for i in unique),
+        marker=settled,
+        confidence=float(confidence),
+        understood=True,
+        description=", ".join([parts[0], *(_lower_first(p) for p in parts[1:])]),
     )

@@ -90,8 +90,31 @@ Marker = Mapping[str, int]
 
 
 @dataclass(frozen=True)
+class Option:
+    """One answer to a clarifying question: what it is called, the marker it applies, and the
+    words that choose it ("more", "further", "first", ...; compared in lower case)."""
+
+    label: str
+    marker: dict[str, int]
+    answers: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Clarification:
+    """A question the interpreter asks back instead of guessing (θ stays until it is answered)."""
+
+    question: str
+    options: tuple[Option, ...]
+
+
+@dataclass(frozen=True)
 class Intent:
-    """What an extractor understood of a prompt."""
+    """What an extractor understood of a prompt.
+
+    ``marker`` may set several components at once ({vase: -1, toy: +1}). With a
+    ``clarification`` the extractor could not tell its options apart: the interpreter changes
+    nothing and asks the question; the person's next words pick an option.
+    """
 
     prompt: str
     name: str | None
@@ -99,10 +122,19 @@ class Intent:
     confidence: float
     understood: bool
     description: str = ""
+    clarification: Clarification | None = None
 
     @classmethod
     def not_understood(cls, prompt: str, confidence: float = 0.0) -> "Intent":
         return cls(prompt=prompt, name=None, marker={}, confidence=confidence, understood=False)
+
+    @classmethod
+    def asking(cls, prompt: str, clarification: Clarification, confidence: float = 0.0) -> "Intent":
+        """The answer of an extractor that cannot decide between ``clarification.options``."""
+        return cls(
+            prompt=prompt, name=None, marker={}, confidence=confidence, understood=False,
+            clarification=clarification,
+        )
 
 
 # --- components ----------------------------------------------------------------------------------

@@ -86,7 +86,7 @@ def test_the_result_counts_accuracy_rejection_and_confusion(regex_result):
 
 def test_the_result_times_prompts_and_the_build_and_is_json(regex_result):
     r = regex_result
-    assert set(r["latency_ms"]) == {"median", "p90", "mean", "max"}
+    assert set(r["latency_ms"]) == {"median", "p50", "p90", "p95", "mean", "max"}
     assert 0 <= r["latency_ms"]["median"] <= r["latency_ms"]["p90"] <= r["latency_ms"]["max"]
     assert 0 <= r["cpu_ms"]["median"] <= r["cpu_ms"]["p90"]
     assert r["build_seconds"]["experiment"] > 0 and r["build_seconds"]["extractor"] is None
@@ -123,3 +123,49 @@ def test_sbert_knn_meets_the_targets_on_the_development_sets(config, intents, da
     assert r["accuracy"] >= 0.95, format_report(r)
     assert r["rejection_rate"] >= 0.90, format_report(r)
     assert r["build_seconds"]["extractor"] > 0
+
+
+# --- full markers per line -----------------------------------------------------------------------
+
+
+def test_a_line_may_give_a_full_marker_instead_of_an_intent(tmp_path):
+    data = write(tmp_path / "d.tsv", "vase=-1,toy=+1\tGive the vase room, go closer to the toy.\n"
+                 "toy=1, vase=0\tnearer the toy\naway_from_vase\tSeparate from the vase.\nnone\thello\n")
+    samples = read_dataset(data, {"away_from_vase"}, {"vase", "toy"})
+    assert [(s.intent, s.marker) for s in samples] == [
+        ("toy=+1,vase=-1", {"vase": -1, "toy": 1}), ("toy=+1", {"toy": 1}),
+        ("away_from_vase", None), ("none", {})]
+
+
+def test_bad_markers_are_reported_with_file_and_line(tmp_path):
+    data = write(tmp_path / "d.tsv", "vase=2\ta\nlamp=-1\tb\nvase=-1,vase=1\tc\nvase\td\n")
+    with pytest.raises(ConfigError) as err:
+        read_dataset(data, {"away_from_vase"}, {"vase", "toy"})
+    assert str(err.value).splitlines() == [
+        f"{data}:1: bad marker value 'vase=2'; values are -1, 0 or +1",
+        f"{data}:2: unknown parameter 'lamp'; expected one of: toy, vase",
+        f"{data}:3: parameter 'vase' given twice",
+        f"{data}:4: unknown intent 'vase'; expected one of: away_from_vase, none",
+    ]
+
+
+def test_marker_scores_count_exact_matches_wrong_signs_questions_and_components(tmp_path):
+    data = write(tmp_path / "m.tsv", "\n".join([
+        "vase=-1\tSeparate from the vase.",                      # exact
+        "away_from_toy\tYou are too close to the toy.",           # exact, by intent name
+        "vase=+1\tYou are too close to the vase.",                # the opposite: a wrong sign
+        "toy=+1\tis it going to rain?",                           # rejected: not exact, no wrong sign
+        "none\thello there",                                      # rejected: exact (zero marker)
+    ]) + "\n")
+    r = evaluate(NAVIGATION, data)
+    m = r["markers"]
+    assert m["n"] == 5 and m["exact_match"] == 0.6 and m["wrong_sign"] == 0.2 and m["spurious"] == 0.0
+    assert m["single"] == {"n": 4, "exact_match": 0.5, "wrong_sign": 0.25}
+    assert r["question_rate"] == 0.0
+    assert r["component_confusion"]["vase"] == {"-1": {"-1": 1}, "+1": {"-1": 1}, "0": {"0": 3}}
+    assert r["component_confusion"]["toy"] == {"-1": {"-1": 1}, "+1": {"0": 1}, "0": {"0": 3}}
+    assert r["confusion"]["vase=+1"] == {"vase=-1": 1}
+    assert [e["wrong_sign"] for e in r["errors"]] == [True, False]
+    assert 0 <= r["latency_ms"]["p50"] <= r["latency_ms"]["p95"]
+    text = format_report(r)
+    assert "exact 60.0%   any wrong sign 20.0%" in text and "asked back 0.0%" in text
