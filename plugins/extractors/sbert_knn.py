@@ -32,7 +32,7 @@ from pydantic import Field
 
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.errors import ComponentError
-from chatmpc_core.intents import load_intents, understood
+from chatmpc_core.intents import combine, direction_question, load_intents, understood
 from chatmpc_plugins.extractors import embedding
 from chatmpc_plugins.extractors.embedding import (  # noqa: F401  (the plugin's public names)
     DEFAULT_MODEL,
@@ -44,6 +44,7 @@ from chatmpc_plugins.extractors.embedding import (  # noqa: F401  (the plugin's 
 )
 from chatmpc_plugins.extractors.sbert.classifiers import Classifier, Factored, FlatLogReg, Knn, TrainingSet
 from chatmpc_plugins.extractors.sbert.lexicon import signed_terms, stem, word_pairs  # noqa: F401
+from chatmpc_plugins.extractors.sbert.parts import split
 
 DATA = Path(__file__).parent / "sbert" / "data"
 
@@ -69,7 +70,7 @@ class SbertKnnParams(Params):
         None, description="More out-of-scope prompts, one per line (relative to the config file)."
     )
     min_similarity: float = Field(
-        0.5, ge=-1, le=1,
+        0.35, ge=-1, le=1,
         description="Reject a prompt whose cosine similarity to every example is below this.",
     )
     min_confidence: float = Field(
@@ -78,6 +79,16 @@ class SbertKnnParams(Params):
     min_margin: float = Field(
         0.05, ge=0, le=1,
         description="Reject when the best and second-best intents' probabilities differ by less.",
+    )
+    parts: bool = Field(
+        True,
+        description="Cut a prompt that names the objects of several groups into parts and set "
+        "every component it speaks of (factored classifier).",
+    )
+    ask_margin: float = Field(
+        0.1, ge=0, le=1,
+        description="Ask back instead of guessing when a parameter's two directions are closer "
+        "than this (difference of their shares of the probability).",
     )
     cache: bool = Field(True, description="Keep the examples' embeddings on disk between runs.")
     cache_dir: Path | None = Field(
@@ -104,6 +115,9 @@ def load_embedder(params: SbertKnnParams, context) -> SentenceEmbedder:
 
 class SbertKnnExtractor(IntentExtractor):
     Params = SbertKnnParams
+
+    PART_EMBEDDING = False
+    """Give each part's own embedding a vote in its direction (costs a forward pass)."""
 
     NONE_OVERLAP = 0.5
     """Out-of-scope examples this similar to an intent's example are dropped."""
@@ -137,12 +151,15 @@ class SbertKnnExtractor(IntentExtractor):
         self.examples = embeddings
         none_vectors = none_vectors.reshape(-1, embeddings.shape[1])
         data = TrainingSet(self.intents, texts, labels, embeddings, none_texts, none_vectors)
+        self.mentions = None
         if params.classifier == "knn":
             self.classifier: Classifier = Knn(data, params.k)
         elif params.classifier == "logreg":
             self.classifier = FlatLogReg(data)
         else:
             self.classifier = Factored(data)
+            if params.parts:
+                self.mentions = self.classifier.mentions
         self.build_seconds = time.perf_counter() - start
 
     @staticmethod
@@ -162,18 +179,76 @@ class SbertKnnExtractor(IntentExtractor):
         e = self.embedder.encode([prompt])[0]
         similarity = float((self.examples @ e).max())
         p, p_none = self.classifier.scores(prompt, e)
+        if similarity < self.params.min_similarity:
+            return Intent.not_understood(prompt, float(p.max(initial=0.0)))
+        if self.mentions is not None:
+            parts = split(prompt, self.mentions, self.classifier.vocab.speller)
+            if parts:
+                return self._several(prompt, parts, p, p_none)
         order = np.argsort(-p)
         best = int(order[0])
         confidence = float(p[best])
         second = float(p[order[1]]) if len(p) > 1 else 0.0
-        if (
-            similarity < self.params.min_similarity
-            or p_none >= confidence
-            or confidence < self.params.min_confidence
-            or confidence - second < self.params.min_margin
-        ):
+        pair = self._pair_of(best)
+        if pair is not None and len(p) > 1 and int(order[1]) in pair:
+            # The two directions of one parameter: decide on their shares, or ask.
+            group_p = float(p[pair[0]] + p[pair[1]])
+            if p_none < group_p and group_p >= self.params.min_confidence:
+                if abs(p[pair[0]] - p[pair[1]]) / group_p < self.params.ask_margin:
+                    return self._ask(prompt, self.intents[best], {}, group_p)
+        if p_none >= confidence or confidence < self.params.min_confidence or confidence - second < self.params.min_margin:
             return Intent.not_understood(prompt, confidence)
         return understood(self.intents[best], prompt, confidence)
+
+    def _pair_of(self, intent: int) -> tuple[int, int] | None:
+        if not isinstance(self.classifier, Factored):
+            return None
+        return self.classifier.pairs.get(int(self.classifier.group_of[intent]))
+
+    def _ask(self, prompt: str, intent, known: dict[str, int], confidence: float) -> Intent:
+        param = next(k for k, v in intent.marker.items() if v)
+        return Intent.asking(prompt, direction_question(param, self.intents, known), confidence)
+
+    def _several(self, prompt: str, parts, p: np.ndarray, p_none: float) -> Intent:
+        """A prompt about the objects of several groups: a direction per part, then one marker."""
+        clf = self.classifier
+        mentioned = sorted({g for part in parts for g in part.groups})
+        group_p = {g: float(p[clf.group_of == g].sum()) for g in mentioned}
+        if p_none >= max(group_p.values()) + sum(group_p.values()) - max(group_p.values()) or p_none >= 0.5:
+            return Intent.not_understood(prompt, float(max(group_p.values())))
+        # The direction of each part about a pair; a bare part ("... and the toy") takes that of
+        # the nearest part before it that says something, else after it.
+        ups: list[float | None] = [None] * len(parts)
+        plain = [n for n, part in enumerate(parts) if not part.bare and part.relation is None]
+        vectors = self.embedder.encode([parts[n].text for n in plain]) if self.PART_EMBEDDING and plain else None
+        for k, n in enumerate(plain):
+            g = next(iter(parts[n].groups))
+            if g in clf.pairs:
+                ups[n] = clf.up(parts[n].text, None if vectors is None else vectors[k], g)
+        for n, part in enumerate(parts):
+            if part.bare and plain:
+                before = [m for m in plain if m < n]
+                ups[n] = ups[before[-1] if before else plain[0]]
+            elif part.relation and ups[n - 1] is not None:  # "more room for the toy, less for the vase"
+                ups[n] = ups[n - 1] if part.relation > 0 else 1 - ups[n - 1]
+        matched, torn, confidence = [], None, 1.0
+        for n, part in enumerate(parts):
+            for g in sorted(part.groups):
+                members = np.flatnonzero(clf.group_of == g)
+                if g in clf.pairs:
+                    up_i, down_i = clf.pairs[g]
+                    up = ups[n]
+                    if up is None or abs(2 * up - 1) < self.params.ask_margin:
+                        torn = torn or self.intents[up_i]
+                        continue
+                    matched.append(self.intents[up_i if up > 0.5 else down_i])
+                    confidence = min(confidence, max(up, 1 - up))
+                else:
+                    matched.append(self.intents[int(members[np.argmax(p[members])])])
+        if torn is not None:
+            known = {k: v for i in matched for k, v in i.marker.items() if v}
+            return self._ask(prompt, torn, known, confidence)
+        return combine(prompt, matched, self.intents, confidence)
 
 
 @hookimpl

@@ -10,6 +10,7 @@ import numpy as np
 
 from chatmpc_core.intents import IntentSpec
 from chatmpc_plugins.extractors.sbert.lexicon import Vocabulary
+from chatmpc_plugins.extractors.sbert.parts import mention_words
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,7 @@ class Factored:
     C_DIRECTION_EMBEDDING = 10.0
     EMBEDDING_VOTE = 0.3  # share of the embedding model in the direction's log-odds
     GROUP_WORD_PAIRS = True
+    DROP_OBJECT_WORDS = True
 
     def __init__(self, data: TrainingSet) -> None:
         self.n = len(data.intents)
@@ -82,6 +84,11 @@ class Factored:
         self.groups = list(dict.fromkeys(supports))
         self.group_of = np.array([self.groups.index(s) for s in supports])
         example_group = self.group_of[data.labels]
+        self.example_group = example_group
+        # The words naming a group's object say which object, not which way: left out of the
+        # direction, so a part of a prompt is judged by what it says about its object.
+        self.mentions = mention_words(data.texts, example_group.tolist())
+        self._object_words = frozenset().union(*self.mentions.values()) if self.DROP_OBJECT_WORDS else frozenset()
 
         X = np.vstack([
             self._group_features(t, e)
@@ -126,7 +133,8 @@ class Factored:
     def _direction_features(self, text: str, group: int) -> np.ndarray:
         # A block shared by all pairs for what their words have in common, and one per pair for
         # what a word means only there.
-        words = self.vocab.vector(text, signed=True)
+        terms = [(t, s) for t, s in self.vocab.terms(text) if t not in self._object_words]
+        words = self.vocab.vector(text, signed=True, terms=terms)
         blocks = [np.zeros_like(words)] * len(self.pairs)
         blocks[self.pair_slot[group]] = words
         return np.concatenate([words, *blocks])
@@ -134,10 +142,14 @@ class Factored:
     def _within_features(self, text: str, e: np.ndarray) -> np.ndarray:
         return np.concatenate([self.vocab.vector(text, signed=True), e])
 
-    def _up(self, text: str, e: np.ndarray, group: int) -> float:
-        z = (1 - self.EMBEDDING_VOTE) * self.direction_words.logits(self._direction_features(text, group))[0]
-        z += self.EMBEDDING_VOTE * self.direction_embedding.logits(e - self.centres[group])[0]
+    def _up(self, text: str, e: np.ndarray | None, group: int) -> float:
+        """P(the pair's "up" side | prompt); ``e`` None: from the words alone."""
+        z = self.direction_words.logits(self._direction_features(text, group))[0]
+        if e is not None:
+            z = (1 - self.EMBEDDING_VOTE) * z + self.EMBEDDING_VOTE * self.direction_embedding.logits(e - self.centres[group])[0]
         return float(1.0 / (1.0 + np.exp(-z)))
+
+    up = _up
 
     def scores(self, text: str, e: np.ndarray) -> tuple[np.ndarray, float]:
         if self.group_model is None:

@@ -1,0 +1,104 @@
+"""A prompt's parts: which groups of intents it mentions, and the words about each.
+
+"Give the vase more room, but you can go closer to the toy" speaks of two parameters. The words
+that name a group's object are learned from the intents file: the stems found in most of the
+group's examples and in few of the other groups' ("vase", "toy", "left"). A prompt that names
+objects of two or more groups is cut into clauses (at punctuation and connectives); each clause
+goes to the group it names, a clause naming none to the part before it (or after it, at the
+start). A part that says nothing but the object ("... and the toy") takes the direction of the
+part before it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, stem, tokens
+
+CONNECTIVES = frozenset(
+    "but and while whereas though although however yet plus or nor also except instead".split()
+)
+MENTION_SHARE = 0.6
+"""A mention word is in at least this share of its group's examples ..."""
+MENTION_ELSEWHERE = 0.15
+"""... and in at most this share of any other group's."""
+
+
+def mention_words(texts: Sequence[str], groups: Sequence[int], speller=None) -> dict[int, frozenset[str]]:
+    """The stems that name each group's object, learned from its examples."""
+    stems_of = [{stem(w) for w in tokens(t) if w.isalpha() and w not in FUNCTION_WORDS} for t in texts]
+    out = {}
+    for g in sorted(set(groups)):
+        mine = [s for s, h in zip(stems_of, groups) if h == g]
+        others = {h: [s for s, k in zip(stems_of, groups) if k == h] for h in set(groups) if h != g}
+        words = set()
+        for w in set().union(*mine):
+            if sum(w in s for s in mine) < MENTION_SHARE * len(mine):
+                continue
+            if all(sum(w in s for s in rows) <= MENTION_ELSEWHERE * len(rows) for rows in others.values()):
+                words.add(w)
+        out[g] = frozenset(words)
+    return out
+
+
+COMPARATIVES = {"more": 1, "less": -1, "fewer": -1}
+"""A part that says only one of these (besides the words of the part before it) is elliptic:
+"the toy needs more room; the vase needs less"."""
+
+
+@dataclass(frozen=True)
+class Part:
+    groups: frozenset[int]
+    text: str
+    bare: bool
+    """It says nothing but the object ("... and the toy")."""
+    relation: int | None = None
+    """For an elliptic part: +1 when it says what the part before it said, -1 the opposite
+    ("less" after "more"), 0 when it cannot be told."""
+
+
+def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str], str] | None = None) -> list[Part]:
+    """The parts of ``text``, one per run of clauses about one group; a single part (or none)
+    when the text names fewer than two groups."""
+    word_group = {w: g for g, ws in mentions.items() for w in ws}
+    clauses: list[list[str]] = [[]]
+    for token in tokens(text):
+        if token in ".,;:!?" or token in CONNECTIVES:
+            if clauses[-1]:
+                clauses.append([])
+        else:
+            clauses[-1].append(correct(token) if correct and token not in FUNCTION_WORDS else token)
+    clauses = [c for c in clauses if c]
+    named = [frozenset(word_group[stem(w)] for w in c if stem(w) in word_group) for c in clauses]
+    if len(set().union(*named)) < 2:
+        return []
+    runs: list[tuple[frozenset[int], list[list[str]]]] = []
+    pending: list[list[str]] = []  # clauses before the first named object
+    for clause, groups in zip(clauses, named):
+        if not groups:
+            if runs:
+                runs[-1][1].append(clause)
+            else:
+                pending.append(clause)
+        elif runs and runs[-1][0] == groups:
+            runs[-1][1].append(clause)
+        else:
+            runs.append((groups, [*pending, clause]))
+            pending = []
+    parts: list[Part] = []
+    previous: set[str] = set()
+    for groups, run in runs:
+        words = [w for c in run for w in c]
+        content = [w for w in words if w not in FUNCTION_WORDS and stem(w) not in word_group
+                   and w not in ("both", "too", "either", "well", "then")]
+        relation = None
+        said = [w for w in content if w not in previous]
+        if parts and said and all(w in COMPARATIVES for w in said):
+            before = {COMPARATIVES[w] for w in previous if w in COMPARATIVES}
+            mine = {COMPARATIVES[w] for w in said}
+            relation = (1 if before == mine else -1) if len(before) == 1 and len(mine) == 1 else 0
+        # Clauses stay clauses: a negation in one does not reach into the next.
+        parts.append(Part(groups, ", ".join(" ".join(c) for c in run), bare=not content, relation=relation))
+        previous = set(content)
+    return parts
