@@ -60,6 +60,11 @@ class SentenceEmbedder:
         stats = sorted((p.name, p.stat().st_size, int(p.stat().st_mtime)) for p in folder.iterdir() if p.is_file())
         self.name = f"{label}:" + hashlib.sha1(repr((str(folder), stats)).encode()).hexdigest()[:16]
 
+    def dictionary(self) -> frozenset[str]:
+        """The whole words of the model's tokenizer: a word list of the language it reads."""
+        vocab = getattr(self.model.tokenizer, "get_vocab", dict)()
+        return frozenset(w for w in vocab if w.isalpha() and w.islower() and len(w) > 2)
+
     def encode(self, texts: Sequence[str]) -> np.ndarray:
         if len(texts) > 1:
             return np.asarray(

@@ -150,7 +150,9 @@ class SbertKnnExtractor(IntentExtractor):
             none_vectors = none_vectors[keep]
         self.examples = embeddings
         none_vectors = none_vectors.reshape(-1, embeddings.shape[1])
-        data = TrainingSet(self.intents, texts, labels, embeddings, none_texts, none_vectors)
+        words = getattr(self.embedder, "dictionary", None)  # a test's stand-in may have none
+        data = TrainingSet(self.intents, texts, labels, embeddings, none_texts, none_vectors,
+                           words() if callable(words) else frozenset())
         self.mentions = None
         if params.classifier == "knn":
             self.classifier: Classifier = Knn(data, params.k)

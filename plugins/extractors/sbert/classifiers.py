@@ -48,6 +48,8 @@ class TrainingSet:
     embeddings: np.ndarray
     none_texts: list[str]
     none_embeddings: np.ndarray
+    dictionary: frozenset[str] = frozenset()
+    """Words known to be spelt right (the sentence model's word list), for the speller."""
 
 
 class Classifier(Protocol):
@@ -79,7 +81,7 @@ class Factored:
 
     def __init__(self, data: TrainingSet) -> None:
         self.n = len(data.intents)
-        self.vocab = Vocabulary(data.texts)
+        self.vocab = Vocabulary(data.texts, data.dictionary)
         supports = [_support(i) for i in data.intents]
         self.groups = list(dict.fromkeys(supports))
         self.group_of = np.array([self.groups.index(s) for s in supports])

@@ -59,7 +59,7 @@ PERMISSIONS = frozenset("can may could might ok okay fine alright allowed free s
 # Idioms of a narrow escape, read as contact: "that was a close shave", "you cut it fine".
 _NARROW = re.compile(
     r"\b(near miss|near thing|close shave|close call|close one|cut it (really |very |a bit |too )?(fine|close)"
-    r"|within an inch|(a |one )?hair(s|'s)? (away|breadth|width)|inches from|an inch from)\b"
+    r"|on top of|within an inch|(a |one )?hair(s|'s)? (away|breadth|width)|inches from|an inch from)\b"
 )
 _NARROW_TOKEN = "narrowescape"
 # "Oh no, you nearly hit it": an exclamation, not a negation.
@@ -70,8 +70,8 @@ WORD_CLASSES = {
     "#room": """room space gap berth clearance margin distance buffer detour circle loop swerve
         swing berth leeway spacing""",
     "#near": """close closer closely near nearer nearby beside tight tighter tightly hug
-        approach past alongside""",
-    "#far": "far farther further away back clear off wide wider widely",
+        tighten approach past alongside""",
+    "#far": "far farther further away back clear off wide wider widely avoid dodge evade",
     "#caution": """careful carefully cautious caution care worry worried fuss nervous scared
         afraid anxious tiptoe wary timid gentle fear""",
 }
@@ -98,12 +98,13 @@ def stem(word: str) -> str:
 
 
 _CONTACT = frozenset(_CONTACT_WORDS)
+_CONTACT_STEMS = frozenset(stem(w) for w in _CONTACT_WORDS)
 _CLASS_OF: dict[str, list[str]] = {}
 for _name, _words in WORD_CLASSES.items():
     for _w in _words.split():
-        _CLASS_OF.setdefault(stem(_w), [])
-        if _name not in _CLASS_OF[stem(_w)]:
-            _CLASS_OF[stem(_w)].append(_name)
+        for _key in {_w, stem(_w)}:
+            if _name not in _CLASS_OF.setdefault(_key, []):
+                _CLASS_OF[_key].append(_name)
 
 
 def normalise(text: str) -> str:
@@ -120,12 +121,16 @@ def tokens(text: str) -> list[str]:
 
 
 class Speller:
-    """Meets a misspelt word with the one known word one edit away ("carefull", "rigth")."""
+    """Meets a misspelt word with the one known word one edit away ("carefull", "rigth").
+
+    ``dictionary``: words that are spelt right whatever the examples know ("sticking" is not
+    a misspelt "striking"); without one, every unknown word may be corrected."""
 
     MIN_LENGTH = 5
 
-    def __init__(self, words) -> None:
+    def __init__(self, words, dictionary=frozenset()) -> None:
         self.known = set(words)
+        self.dictionary = dictionary
         self.deletes: dict[str, set[str]] = {}
         for w in self.known:
             if len(w) >= self.MIN_LENGTH - 1:
@@ -137,7 +142,7 @@ class Speller:
         return {word, *(word[:i] + word[i + 1:] for i in range(len(word)))}
 
     def __call__(self, word: str) -> str:
-        if word in self.known or len(word) < self.MIN_LENGTH or not word.isalpha():
+        if word in self.known or word in self.dictionary or len(word) < self.MIN_LENGTH or not word.isalpha():
             return word
         found = set().union(*(self.deletes.get(d, set()) for d in self._deletes(word)))
         return next(iter(found)) if len(found) == 1 else word
@@ -158,12 +163,12 @@ def _clauses(text: str, correct=None):
         yield clause
 
 
-def _content_after(clause: list[str], i: int) -> bool:
-    return any(w not in FUNCTION_WORDS for w in clause[i + 1:])
-
-
 def _classes(word: str) -> list[str]:
-    return _CLASS_OF.get(stem(word), [])
+    if word in _CLASS_OF:
+        return _CLASS_OF[word]
+    root = stem(word)
+    # Not through a dropped final "e" alone: "huge" is no form of "hug".
+    return [] if word == root + "e" else _CLASS_OF.get(root, [])
 
 
 def _qualifies(word: str) -> bool:
@@ -187,7 +192,7 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
                 excess = True
                 i += 2
                 continue
-            if word == "too" and not _content_after(clause, i):
+            if word == "too" and i == len(clause) - 1:
                 pass  # "... and the toy too": also, not excess
             elif word == "so" and i + 1 < len(clause) and _qualifies(clause[i + 1]):
                 excess = True
@@ -204,9 +209,9 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
                 sign, left, negated = -sign, None, True
             elif word in LOCAL_NEGATIONS:
                 sign, left, negated = -sign, LOCAL_SCOPE, True
-            elif word == _NARROW_TOKEN or (word in _CONTACT and not (permitted and sign > 0)):
+            elif word == _NARROW_TOKEN or (stem(word) in _CONTACT_STEMS and not (permitted and sign > 0)):
                 complaint = True
-            elif word in _CONTACT:  # permitted: "you can brush past it"
+            elif stem(word) in _CONTACT_STEMS:  # permitted: "you can brush past it"
                 terms += [(stem(word), sign), ("#near", sign)]
             elif word not in FUNCTION_WORDS:
                 terms.append((stem(word), sign))
@@ -238,12 +243,12 @@ def word_pairs(text: str) -> list[str]:
 class Vocabulary:
     """Index of the stems seen in the training examples; unseen stems are ignored."""
 
-    def __init__(self, texts: Sequence[str]) -> None:
+    def __init__(self, texts: Sequence[str], dictionary=frozenset()) -> None:
         self.index: dict[str, int] = {}
         self.pairs: dict[str, int] = {}
         words = {w for text in texts for w in tokens(text) if w.isalpha()}
         words |= {w for ws in WORD_CLASSES.values() for w in ws.split()} | _CONTACT
-        self.speller = Speller(words)
+        self.speller = Speller(words, dictionary)
         # A prompt's terms are read by several models in turn: compute them once.
         self.terms = functools.lru_cache(maxsize=512)(self._terms)
         for text in texts:
