@@ -31,6 +31,11 @@ class IntentSpec(BaseModel):
     marker: dict[str, int] = Field(description="Parameter name → -1, 0 or +1.")
     examples: list[str] = Field(default_factory=list)
     patterns: list[str] = Field(default_factory=list)
+    yields_to: list[str] = Field(
+        default_factory=list,
+        description="Intents that take this one's place when a prompt means both (\"ahead, on "
+        "the left\" is the left front, not also the front).",
+    )
 
     @field_validator("marker")
     @classmethod
@@ -70,6 +75,12 @@ def load_intents(path: Path, parameters: Sequence[str] = ()) -> list[IntentSpec]
                     f"{', '.join(parameters)}",
                 )
             )
+        strangers = [y for y in spec.yields_to if y not in parsed.intents]
+        if strangers:
+            problems.append(raw.problem(
+                ("intents", name, "yields_to"),
+                f"unknown intent(s) {', '.join(strangers)}; the file has {', '.join(parsed.intents)}",
+            ))
         out.append(spec.model_copy(update={"name": name}))
     if problems:
         raise ConfigError(problems)
@@ -220,6 +231,8 @@ def combine(
     """The answer for a prompt that means every one of ``matched`` (one per clause or object):
     their markers together, or a question when two of them move one parameter both ways."""
     unique = list({i.name: i for i in matched}.values())
+    names = {i.name for i in unique}
+    unique = [i for i in unique if not names & set(i.yields_to)]
     if not unique:
         return Intent.not_understood(prompt, confidence)
     if len(unique) == 1:

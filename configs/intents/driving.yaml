@@ -2,7 +2,8 @@
 # report raises one of θ = [left_front, front, right_front] by the additive step, which places
 # or grows a virtual obstacle at that position relative to the car's pose when the report arrives.
 # `examples` train the learned extractors (Table III of the paper first); `patterns` drive `regex`
-# (first match in file order wins, so the sided intents come before the plain "in front").
+# (clause by clause, first match in file order wins, so the sided intents come before the
+# plain "in front"; `yields_to` drops the front when a side is named too).
 intents:
   obstacle_left_front:
     description: Avoiding an obstacle on the left front
@@ -93,6 +94,8 @@ intents:
   obstacle_front:
     description: Avoiding an obstacle in front
     marker: {front: 1}
+    # "Ahead, on the left" is the left front: a side named with "ahead" wins over the front.
+    yields_to: [obstacle_left_front, obstacle_right_front]
     examples:
       - There is an obstacle right in front!
       - Obstacle ahead!

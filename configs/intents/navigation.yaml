@@ -64,6 +64,12 @@ intents:
       - "^(?!.*\\b(don'?t|do not|never|stop|no)\\b).*\\b(approach|closer|nearer)\\b[^.]*\\bvase\\b"
       - "\\b(relax|loosen|less careful|less cautious|too far|too much distance)\\b[^.]*\\bvase\\b"
       - "\\bvase\\b[^.]*\\b(is fine|is ok|okay|doesn'?t matter|is not fragile|isn'?t fragile|is sturdy)\\b"
+      # Complaints about too much caution.
+      - "\\btoo (careful|cautious|timid|wary|nervous|scared|afraid|worried)\\b[^.]*\\bvase\\b"
+      - "\\b(too much|too big|too large|too wide|excessive|ridiculous|huge|absurd|unnecessary|needless|enormous|massive) (room|space|distance|margin|berth|gap|detour|clearance|swerve)\\b[^.]*\\bvase\\b"
+      - "\\bvase\\b[^.]*\\b(too much|too big|too large|too wide|excessive|ridiculous|huge|absurd|unnecessary|needless|enormous|massive) (room|space|distance|margin|berth|gap|detour|clearance|swerve)\\b"
+      - "\\bwast\\w*\\b[^.]*\\b(avoid\\w*|around|detour\\w*|steer\\w*)\\b[^.]*\\bvase\\b"
+      - "\\b(don'?t|do not|no need to|needn'?t|not)\\b[^.]*\\b(stay|keep|be|go|steer|staying|keeping) (so )?(far|away|clear)\\b[^.]*\\bvase\\b"
   closer_to_toy:
     description: Allowing the robot closer to the toy
     marker: {toy: 1}
@@ -124,6 +130,12 @@ intents:
       - "^(?!.*\\b(don'?t|do not|never|stop|no)\\b).*\\b(approach|closer|nearer)\\b[^.]*\\btoy\\b"
       - "\\b(relax|loosen|less careful|less cautious|too far|too much distance)\\b[^.]*\\btoy\\b"
       - "\\btoy\\b[^.]*\\b(is fine|is ok|okay|doesn'?t matter|is not fragile|isn'?t fragile|is sturdy)\\b"
+      # Complaints about too much caution.
+      - "\\btoo (careful|cautious|timid|wary|nervous|scared|afraid|worried)\\b[^.]*\\btoy\\b"
+      - "\\b(too much|too big|too large|too wide|excessive|ridiculous|huge|absurd|unnecessary|needless|enormous|massive) (room|space|distance|margin|berth|gap|detour|clearance|swerve)\\b[^.]*\\btoy\\b"
+      - "\\btoy\\b[^.]*\\b(too much|too big|too large|too wide|excessive|ridiculous|huge|absurd|unnecessary|needless|enormous|massive) (room|space|distance|margin|berth|gap|detour|clearance|swerve)\\b"
+      - "\\bwast\\w*\\b[^.]*\\b(avoid\\w*|around|detour\\w*|steer\\w*)\\b[^.]*\\btoy\\b"
+      - "\\b(don'?t|do not|no need to|needn'?t|not)\\b[^.]*\\b(stay|keep|be|go|steer|staying|keeping) (so )?(far|away|clear)\\b[^.]*\\btoy\\b"
   away_from_vase:
     description: Keeping more distance from the vase
     marker: {vase: -1}
@@ -185,6 +197,13 @@ intents:
       - "\\btoo (close|near)\\b[^.]*\\bvase\\b"
       - "\\bvase\\b[^.]*\\b(too close|too near|fragile|careful|wider|more space|more room)\\b"
       - "\\b(don'?t|do not|never)\\s+(get|go|come)\\s+(any\\s+)?(closer|near)[^.]*\\bvase\\b"
+      # Complaints about coming too near.
+      - "\\b(nearly|almost|practically|just about) (hit|touch|bump|knock|brush|clip|scrap|crash|ran|run|drove|drive|smash)\\w*\\b[^.]*\\bvase\\b"
+      - "\\b(cut|cutting|shaved?|shaving) it (really |very |way |a bit |too |so )?(fine|close|tight)\\b[^.]*\\bvase\\b"
+      - "\\b(don'?t|do not|never|stop|no)\\b[^.]*\\b(brush|scrap|rub|graz|bump|clip|hit|knock|touch|crash|smash)\\w*\\b[^.]*\\bvase\\b"
+      - "\\b(you'?ll|you will|going to|gonna|about to)\\s+(hit|knock|crash|bump|run|smash|break)\\b[^.]*\\bvase\\b"
+      - "\\b(was|were|got|came|went|is|are|you'?re|that'?s|it'?s) ((really|very|so|way|too|dangerously|pretty|awfully|quite|a bit|rather|uncomfortably) )*(close|near)\\b[^.]*\\bvase\\b"
+      - "\\bnear miss\\b[^.]*\\bvase\\b"
   away_from_toy:
     description: Keeping more distance from the toy
     marker: {toy: -1}
@@ -246,3 +265,10 @@ intents:
       - "\\btoo (close|near)\\b[^.]*\\btoy\\b"
       - "\\btoy\\b[^.]*\\b(too close|too near|fragile|careful|wider|more space|more room)\\b"
       - "\\b(don'?t|do not|never)\\s+(get|go|come)\\s+(any\\s+)?(closer|near)[^.]*\\btoy\\b"
+      # Complaints about coming too near.
+      - "\\b(nearly|almost|practically|just about) (hit|touch|bump|knock|brush|clip|scrap|crash|ran|run|drove|drive|smash)\\w*\\b[^.]*\\btoy\\b"
+      - "\\b(cut|cutting|shaved?|shaving) it (really |very |way |a bit |too |so )?(fine|close|tight)\\b[^.]*\\btoy\\b"
+      - "\\b(don'?t|do not|never|stop|no)\\b[^.]*\\b(brush|scrap|rub|graz|bump|clip|hit|knock|touch|crash|smash)\\w*\\b[^.]*\\btoy\\b"
+      - "\\b(you'?ll|you will|going to|gonna|about to)\\s+(hit|knock|crash|bump|run|smash|break)\\b[^.]*\\btoy\\b"
+      - "\\b(was|were|got|came|went|is|are|you'?re|that'?s|it'?s) ((really|very|so|way|too|dangerously|pretty|awfully|quite|a bit|rather|uncomfortably) )*(close|near)\\b[^.]*\\btoy\\b"
+      - "\\bnear miss\\b[^.]*\\btoy\\b"

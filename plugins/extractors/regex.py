@@ -1,6 +1,22 @@
-"""Regex extractor: the first intent (in file order) with a pattern that matches wins.
+"""Regex extractor: each clause of a prompt is matched against the intents' patterns.
 
-Deterministic and dependency-free; a baseline and a fallback for the learned extractors."""
+A prompt is cut into sentences (at . ; and line breaks) and each sentence into clauses (at
+commas, ! and ?, and connectives: "but", "and", "while", ...). In a clause the first intent (in
+file order) with a matching pattern wins; a clause that matches nothing is read again together
+with the next one ("Careful!! The vase!"). Where a clause means one thing alone and the opposite
+read with what came before ("you don't have to be so careful, and cautious about the vase"),
+both readings stand, which makes a question. The prompt's marker is the union of its clauses'
+intents ("Give the vase more room, but you can go closer to the toy" → {vase: -1, toy: +1});
+an intent listed in another's ``yields_to`` gives way to it. Two clauses that move one
+parameter both ways make the extractor ask back which way is meant. A short trailing clause that
+only names another parameter ("..., and the toy") moves it the same way as the clause before.
+
+Patterns only ever see a piece of at most ``max_clause_chars`` characters, so the time is
+linear in the prompt's length whatever the patterns (a pattern's own cost grows with the
+length of the text it searches, up to the cube for the nested ``[^.]*`` of the bundled files).
+
+Deterministic and dependency-free; a baseline and a fallback for the learned extractors.
+"""
 
 from __future__ import annotations
 
@@ -12,12 +28,31 @@ from pydantic import Field
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.config import RawConfig, read_yaml
 from chatmpc_core.errors import ConfigError, ComponentError
-from chatmpc_core.intents import load_intents, understood
+from chatmpc_core.intents import IntentSpec, combine, load_intents
+
+# Sentences end where the bundled patterns' ``[^.]*`` stops; "!" and "?" only end a clause, so
+# "Careful!! The vase!" is still read as one request.
+_SENTENCES = re.compile(r"[.;\n\r]+")
+_CONNECTIVES = re.compile(
+    r"\s*(?:[,!?]+|\b(?:but|and|while|whereas|although|though|however|yet|also|plus|and then)\b)\s*",
+    re.IGNORECASE,
+)
+_WORDS = re.compile(r"[a-z0-9_']+", re.IGNORECASE)
 
 
 class RegexParams(Params):
     intents: Path = Field(description="Intents YAML file (relative to the config file).")
     case_sensitive: bool = Field(False, description="Match letter case exactly.")
+    max_clause_chars: int = Field(
+        160, ge=20, le=2000,
+        description="Longest piece of text a pattern is tried on; longer clauses are cut at "
+        "spaces. Keeps the time linear in the prompt's length.",
+    )
+    split_clauses: bool = Field(
+        True,
+        description="Match clause by clause, so one prompt may set several parameters (false: "
+        "the first match in the whole prompt wins, as in the paper).",
+    )
 
 
 class RegexExtractor(IntentExtractor):
@@ -41,12 +76,86 @@ class RegexExtractor(IntentExtractor):
                     raise ConfigError(raw.problem(where, f"bad regex: {exc}")) from None
         if not self.compiled:
             raise ComponentError(f"{path} has no patterns for the regex extractor", "intents")
+        self._single = {
+            (k, v): i for i in reversed(self.intents) for k, v in i.marker.items()
+            if v and sum(1 for s in i.marker.values() if s) == 1
+        }
+
+    def match(self, text: str) -> IntentSpec | None:
+        """The first intent (in file order) with a pattern that matches ``text``."""
+        for intent, pattern in self.compiled:
+            if pattern.search(text):
+                return intent
+        return None
+
+    def clauses(self, prompt: str) -> list[list[str]]:
+        """The prompt's sentences, each a list of clauses of at most ``max_clause_chars``."""
+        cap = self.params.max_clause_chars
+        out = []
+        for sentence in _SENTENCES.split(prompt):
+            pieces = []
+            for clause in _CONNECTIVES.split(sentence) if self.params.split_clauses else [sentence]:
+                clause = clause.strip()
+                while len(clause) > cap:
+                    cut = clause.rfind(" ", 0, cap)
+                    cut = cut if cut > 0 else cap
+                    pieces.append(clause[:cut])
+                    clause = clause[cut:].strip()
+                if clause:
+                    pieces.append(clause)
+            if pieces:
+                out.append(pieces)
+        return out
 
     def extract(self, prompt: str) -> Intent:
-        for intent, pattern in self.compiled:
-            if pattern.search(prompt):
-                return understood(intent, prompt, 1.0)
-        return Intent.not_understood(prompt)
+        if not self.params.split_clauses:
+            for sentence in self.clauses(prompt):
+                for piece in sentence:
+                    found = self.match(piece)
+                    if found is not None:
+                        return combine(prompt, [found], self.intents, 1.0)
+            return Intent.not_understood(prompt)
+        cap = self.params.max_clause_chars
+        matched: list[IntentSpec] = []
+        for sentence in self.clauses(prompt):
+            pending = ""
+            for clause in sentence:
+                alone = self.match(clause)
+                found = alone
+                if pending and len(pending) + len(clause) + 2 <= cap:
+                    merged = f"{pending}, {clause}"
+                    together = self.match(merged)
+                    if together is not None and alone is not None and together is not alone:
+                        # Read with what came before, the clause may mean the opposite ("don't
+                        # have to be so careful, and cautious about the vase"): let both stand,
+                        # so opposite signs become a question instead of a guess.
+                        if set(together.marker) & set(alone.marker):
+                            matched.append(together)
+                    elif together is not None:
+                        found = together
+                else:
+                    merged = clause
+                if found is not None:
+                    matched.append(found)
+                    pending = ""
+                    continue
+                same = self._same_way(clause, matched[-1]) if matched else None
+                if same is not None:
+                    matched.append(same)
+                    pending = ""
+                else:
+                    pending = merged
+        return combine(prompt, matched, self.intents, 1.0)
+
+    def _same_way(self, clause: str, previous: IntentSpec) -> IntentSpec | None:
+        """For a few words that only name another parameter ("the toy too"), the intent that
+        moves it the way ``previous`` moved its own."""
+        words = [w.lower() for w in _WORDS.findall(clause)]
+        if not words or len(words) > 4 or len(previous.marker) != 1:
+            return None
+        (_, sign), = previous.marker.items()
+        named = [k for (k, s) in self._single if s == sign and k.lower() in words]
+        return self._single[(named[0], sign)] if len(named) == 1 else None
 
 
 @hookimpl
