@@ -165,3 +165,29 @@ def test_anything_else_drops_the_question_and_is_interpreted_as_usual():
     interpreter.interpret("the vase")
     unclear = interpreter.interpret("not more")
     assert not unclear.changed and interpreter.pending is None
+
+
+def test_a_question_between_trials_is_answered_before_the_next(tmp_path, registry):
+    import json
+
+    from chatmpc_core.record import RunRecord
+    from chatmpc_core.runtime import Runner
+
+    exp = load_experiment(DATA / "fake_env.yaml", [
+        'user.prompts=[{trial: 2, text: "faster, no, slower"}, {trial: 3, text: "the first"}]',
+        "runtime.trials=3",
+    ], registry=registry)
+    told = []
+    exp.user.tell = told.append
+    summary = Runner(exp, RunRecord(tmp_path, exp.raw.data, {})).run()
+    t1, t2, t3 = summary["trials"]
+    assert t1["theta"] == t2["theta"] == {"gain": 0.5}  # asked, not guessed
+    assert t3["theta"] == pytest.approx({"gain": 0.7})  # answered: the first option
+    assert told[0] == "Pushing harder towards the goal, or taking it easier?"
+    assert told[1] == "Pushing harder towards the goal: θ_gain 0.50 → 0.70"
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    asked, answered = [e for e in events if e["event"] == "interpretation"]
+    assert asked["trial"] == 2 and asked["question"] == told[0] and asked["answered_question"] is None
+    assert [o["marker"] for o in asked["options"]] == [{"gain": 1}, {"gain": -1}]
+    assert answered["trial"] == 3 and answered["answered_question"] == told[0]
+    assert answered["marker"] == {"gain": 1} and answered["theta_after"] == pytest.approx({"gain": 0.7})
