@@ -113,7 +113,7 @@ def build(
     updater = b.build("updater")
     user = b.build("user")
     try:
-        interpreter = Interpreter(extractor, updater, b.context.parameters)
+        interpreter = Interpreter(extractor, updater, b.context.parameters, describe_change=controller.describe_change)
     except ComponentError as exc:
         path = ("updater", *exc.field.split(".")) if exc.field else ("updater",)
         raise ConfigError(raw.problem(path, str(exc))) from None

@@ -204,6 +204,12 @@ class Controller(Component, ABC):
         """Obstacles the controller avoids now (recognised and virtual), for figures."""
         return self.context.environment.recognized
 
+    def describe_change(self, name: str, before: float, after: float) -> str | None:
+        """What θ_name going from ``before`` to ``after`` means in the world, in plain words for
+        the interpreter's reply ("may approach the vase faster and closer"); None: say nothing.
+        Called from the interpreter's thread; must not change the controller."""
+        return None
+
 
 class IntentExtractor(Component, ABC):
     """f_int: prompt → update marker s ∈ {-1,0,+1}^q. Unknown prompts give the zero marker."""

@@ -549,6 +549,16 @@ class CbfMpc(Controller):
         if self._qp is not None:
             self._qp.set_theta(self._theta)
 
+    def describe_change(self, name: str, before: float, after: float) -> str | None:
+        """θ_o is the barrier's decay rate: h_o may shrink by at most the fraction θ_o per step."""
+        if before == after or name not in {s.name for s in self._specs}:
+            return None
+        how = "faster and closer" if after > before else "only more slowly, keeping more distance"
+        return (
+            f"may approach the {name} {how}: each step the margin to it may shrink by at most "
+            f"{100 * after:.0f}% instead of {100 * before:.0f}%"
+        )
+
     def reset(self, x0) -> None:
         self._ensure_built()
         self._forget_plan()

@@ -372,6 +372,7 @@ class Mppi(Controller):
         self.virtual: dict[str, Obstacle] = {}
         self.applied: dict[str, float] = {}
         self.plan = np.zeros(params.horizon)
+        self.last_x: np.ndarray | None = None
 
     # --- θ ---------------------------------------------------------------------------------
 
@@ -408,6 +409,23 @@ class Mppi(Controller):
     def obstacles(self) -> Sequence[Obstacle]:
         return (*self.context.environment.recognized, *self.virtual.values())
 
+    def describe_change(self, name: str, before: float, after: float) -> str | None:
+        """Where the virtual disc of θ_name stands, placed from the last pose the controller saw
+        (the update applies from the next step, a step's travel further on)."""
+        if name not in self.params.offsets or before == after:
+            return None
+        distance, angle = self.params.offsets[name]
+        # Which side an angle is depends on the map's handedness, so say the angle, not a side.
+        side = f"{distance:g} m ahead" + (f" at {angle:+g} rad from the heading" if angle else "")
+        if after <= 0:
+            return f"no virtual obstacle {side} any more"
+        where = side
+        if self.last_x is not None:
+            disc = self.virtual_disc(name, after, self.last_x)
+            where = f"centre ({disc.center[0]:.1f}, {disc.center[1]:.1f}), {side}"
+        radius = self.params.virtual_radius * after
+        return f"a virtual obstacle of radius {radius:.1f} m, {where}"
+
     # --- control ---------------------------------------------------------------------------
 
     def reset(self, x0: np.ndarray) -> None:
@@ -416,6 +434,7 @@ class Mppi(Controller):
         self.plan = np.zeros(self.params.horizon)
         self.virtual.clear()
         self.applied.clear()
+        self.last_x = np.array(x0, dtype=float)
 
     def problem(self, x: np.ndarray) -> _Problem:
         discs = [(o.center[0], o.center[1], o.radius) for o in self.obstacles()]
@@ -426,6 +445,7 @@ class Mppi(Controller):
 
     def act(self, x: np.ndarray) -> Action:
         start = time.perf_counter()
+        self.last_x = np.array(x, dtype=float)
         p, bound = self.params, self.model.steer_bound
         try:
             plan = self.optimise(self.problem(x))
