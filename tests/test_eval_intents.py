@@ -62,7 +62,7 @@ def regex_result(tmp_path_factory):
         "away_from_vase\tSeparate from the vase.",
         "away_from_vase\tYou are too close to the vase.",
         "closer_to_toy\tYou don't have to be so careful about the toy.",
-        "closer_to_toy\tHug the toy.",  # the regex knows no "hug": rejected
+        "closer_to_toy\tCosy up to the toy.",  # the regex knows no "cosy up": rejected
         "none\tis it going to rain?",
         "none\tthe vase is too close to the wall",  # a regex false positive
     ]) + "\n")

@@ -63,7 +63,8 @@ intents:
       - "\\b(don'?t|do not|does not|doesn'?t|no need|needn'?t|not|never mind|stop)\\b[^.]*\\b(care|careful|cautious|worry|worried|nervous|scared|afraid|avoid)\\w*\\b[^.]*\\bvase\\b"
       - "^(?!.*\\b(don'?t|do not|never|stop|no)\\b).*\\b(approach|closer|nearer)\\b[^.]*\\bvase\\b"
       - "\\b(relax|loosen|less careful|less cautious|too far|too much distance)\\b[^.]*\\bvase\\b"
-      - "\\bvase\\b[^.]*\\b(is fine|is ok|okay|doesn'?t matter|is not fragile|isn'?t fragile|is sturdy)\\b"
+      - "\\bvase\\b(?![^.]*\\b(not|isn'?t) (ok|okay|fine)\\b)[^.]*\\b(is fine|is ok|okay|doesn'?t matter|is not fragile|isn'?t fragile|is sturdy|no problem)\\b"
+      - "\\b(less|smaller|shorter|reduce|reduced|tighter|tightly|hug)\\b(\\s+(distance|space|room|margin|gap|clearance|line))?\\b[^.]*\\bvase\\b"
       # Complaints about too much caution.
       - "\\btoo (careful|cautious|timid|wary|nervous|scared|afraid|worried)\\b[^.]*\\bvase\\b"
       - "\\b(too much|too big|too large|too wide|excessive|ridiculous|huge|absurd|unnecessary|needless|enormous|massive) (room|space|distance|margin|berth|gap|detour|clearance|swerve)\\b[^.]*\\bvase\\b"
@@ -129,7 +130,8 @@ intents:
       - "\\b(don'?t|do not|does not|doesn'?t|no need|needn'?t|not|never mind|stop)\\b[^.]*\\b(care|careful|cautious|worry|worried|nervous|scared|afraid|avoid)\\w*\\b[^.]*\\btoy\\b"
       - "^(?!.*\\b(don'?t|do not|never|stop|no)\\b).*\\b(approach|closer|nearer)\\b[^.]*\\btoy\\b"
       - "\\b(relax|loosen|less careful|less cautious|too far|too much distance)\\b[^.]*\\btoy\\b"
-      - "\\btoy\\b[^.]*\\b(is fine|is ok|okay|doesn'?t matter|is not fragile|isn'?t fragile|is sturdy)\\b"
+      - "\\btoy\\b(?![^.]*\\b(not|isn'?t) (ok|okay|fine)\\b)[^.]*\\b(is fine|is ok|okay|doesn'?t matter|is not fragile|isn'?t fragile|is sturdy|no problem)\\b"
+      - "\\b(less|smaller|shorter|reduce|reduced|tighter|tightly|hug)\\b(\\s+(distance|space|room|margin|gap|clearance|line))?\\b[^.]*\\btoy\\b"
       # Complaints about too much caution.
       - "\\btoo (careful|cautious|timid|wary|nervous|scared|afraid|worried)\\b[^.]*\\btoy\\b"
       - "\\b(too much|too big|too large|too wide|excessive|ridiculous|huge|absurd|unnecessary|needless|enormous|massive) (room|space|distance|margin|berth|gap|detour|clearance|swerve)\\b[^.]*\\btoy\\b"
@@ -193,7 +195,7 @@ intents:
       - You're being careless around the vase.
       - Prefer a wider path around the vase.
     patterns:
-      - "\\b(separate|away|distance|further|farther|clear|careful|cautious|avoid|wider|berth|space|room)\\b[^.]*\\bvase\\b"
+      - "\\b(separate|away|distance|further|farther|clear|careful|cautious|avoid|wider|berth|space|room|far|off|back|buffer|margin|clearance)\\b[^.]*\\bvase\\b"
       - "\\btoo (close|near)\\b[^.]*\\bvase\\b"
       - "\\bvase\\b[^.]*\\b(too close|too near|fragile|careful|wider|more space|more room)\\b"
       - "\\b(don'?t|do not|never)\\s+(get|go|come)\\s+(any\\s+)?(closer|near)[^.]*\\bvase\\b"
@@ -261,7 +263,7 @@ intents:
       - Take the toy more seriously.
       - A wider margin around the toy would be better.
     patterns:
-      - "\\b(separate|away|distance|further|farther|clear|careful|cautious|avoid|wider|berth|space|room)\\b[^.]*\\btoy\\b"
+      - "\\b(separate|away|distance|further|farther|clear|careful|cautious|avoid|wider|berth|space|room|far|off|back|buffer|margin|clearance)\\b[^.]*\\btoy\\b"
       - "\\btoo (close|near)\\b[^.]*\\btoy\\b"
       - "\\btoy\\b[^.]*\\b(too close|too near|fragile|careful|wider|more space|more room)\\b"
       - "\\b(don'?t|do not|never)\\s+(get|go|come)\\s+(any\\s+)?(closer|near)[^.]*\\btoy\\b"

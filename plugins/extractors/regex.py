@@ -38,6 +38,7 @@ _CONNECTIVES = re.compile(
     re.IGNORECASE,
 )
 _WORDS = re.compile(r"[a-z0-9_']+", re.IGNORECASE)
+_FILLERS = {"the", "a", "my", "your", "that", "this", "and", "or", "too", "also", "as", "well", "both", "either", "with"}
 
 
 class RegexParams(Params):
@@ -122,6 +123,10 @@ class RegexExtractor(IntentExtractor):
             for clause in sentence:
                 alone = self.match(clause)
                 found = alone
+                # Words left over wait for the object they speak of ("Careful!! The vase!"); words
+                # that name an object of their own are not lent to the next one.
+                if pending and self._names(pending):
+                    pending = ""
                 if pending and len(pending) + len(clause) + 2 <= cap:
                     merged = f"{pending}, {clause}"
                     together = self.match(merged)
@@ -139,23 +144,28 @@ class RegexExtractor(IntentExtractor):
                     matched.append(found)
                     pending = ""
                     continue
-                same = self._same_way(clause, matched[-1]) if matched else None
+                pending = merged
+            if pending and matched:
+                same = self._same_way(pending, matched[-1])
                 if same is not None:
                     matched.append(same)
-                    pending = ""
-                else:
-                    pending = merged
         return combine(prompt, matched, self.intents, 1.0)
 
+    def _names(self, text: str) -> set[str]:
+        words = {w.lower() for w in _WORDS.findall(text)}
+        return {k for (k, _) in self._single if k.lower() in words}
+
     def _same_way(self, clause: str, previous: IntentSpec) -> IntentSpec | None:
-        """For a few words that only name another parameter ("the toy too"), the intent that
-        moves it the way ``previous`` moved its own."""
+        """For a sentence's last words that only name another parameter ("..., and the toy
+        too"), the intent that moves it the way ``previous`` moved its own."""
         words = [w.lower() for w in _WORDS.findall(clause)]
-        if not words or len(words) > 4 or len(previous.marker) != 1:
+        if len(previous.marker) != 1 or not words:
             return None
         (_, sign), = previous.marker.items()
         named = [k for (k, s) in self._single if s == sign and k.lower() in words]
-        return self._single[(named[0], sign)] if len(named) == 1 else None
+        if len(named) != 1 or set(words) - _FILLERS - {named[0].lower()}:
+            return None
+        return self._single[(named[0], sign)]
 
 
 @hookimpl
