@@ -196,7 +196,8 @@ class SbertKnnExtractor(IntentExtractor):
             # The two directions of one parameter: decide on their shares, or ask.
             group_p = float(p[pair[0]] + p[pair[1]])
             if p_none < group_p and group_p >= self.params.min_confidence:
-                if abs(p[pair[0]] - p[pair[1]]) / group_p < self.params.ask_margin:
+                if (abs(p[pair[0]] - p[pair[1]]) / group_p < self.params.ask_margin
+                        or self.classifier.says_nothing(prompt)):
                     return self._ask(prompt, self.intents[best], {}, group_p)
         if p_none >= confidence or confidence < self.params.min_confidence or confidence - second < self.params.min_margin:
             return Intent.not_understood(prompt, confidence)
@@ -225,7 +226,7 @@ class SbertKnnExtractor(IntentExtractor):
         vectors = self.embedder.encode([parts[n].text for n in plain]) if self.PART_EMBEDDING and plain else None
         for k, n in enumerate(plain):
             g = next(iter(parts[n].groups))
-            if g in clf.pairs:
+            if g in clf.pairs and clf.evidence(parts[n].text, g) >= clf.MIN_EVIDENCE:
                 ups[n] = clf.up(parts[n].text, None if vectors is None else vectors[k], g)
         for n, part in enumerate(parts):
             if part.bare and plain:

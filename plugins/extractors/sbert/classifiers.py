@@ -78,6 +78,7 @@ class Factored:
     EMBEDDING_VOTE = 0.3  # share of the embedding model in the direction's log-odds
     GROUP_WORD_PAIRS = True
     DROP_OBJECT_WORDS = True
+    MIN_EVIDENCE = 0.2  # below this the words name no direction: ask rather than guess
 
     def __init__(self, data: TrainingSet) -> None:
         self.n = len(data.intents)
@@ -152,6 +153,16 @@ class Factored:
         return float(1.0 / (1.0 + np.exp(-z)))
 
     up = _up
+
+    def says_nothing(self, text: str) -> bool:
+        """True when ``text`` has no word but its object's ("the vase.")."""
+        return all(t in self._object_words for t, _ in self.vocab.terms(text))
+
+    def evidence(self, text: str, group: int) -> float:
+        """How much the words of ``text`` say about the direction in ``group`` (sum of their
+        weights' magnitudes, the object's words left out): near 0 for "the vase."."""
+        x = self._direction_features(text, group)
+        return float(np.abs(self.direction_words.coef[0] * x).sum())
 
     def scores(self, text: str, e: np.ndarray) -> tuple[np.ndarray, float]:
         if self.group_model is None:
