@@ -22,7 +22,10 @@ LOCAL_SCOPE = 2
 # Excess says the whole clause is overdone, the words before it too ("you keep too big a gap",
 # "you avoid the vase so much"), unless the clause is negated already ("don't get too close",
 # "don't worry so much"), where it only intensifies.
-EXCESS_WORDS = frozenset("too overly excessively waste wasting wasted wastes such".split())
+EXCESS_WORDS = frozenset(
+    """too overly excessively waste wasting wasted wastes such excessive ridiculous ridiculously
+    absurd absurdly crazy insane silly overkill pointless""".split()
+)
 EXCESS_PAIRS = frozenset({("so", "much"), ("that", "much"), ("more", "than")})
 # "No problem getting close", "not an issue": the negation is spent on the noun, and says the
 # rest is fine.

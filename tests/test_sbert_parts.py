@@ -1,0 +1,189 @@
+"""sbert_knn on prompts as people say them: complaints, two-part requests, questions asked back.
+
+The lexicon and part tests run on a hashed bag-of-words stand-in for the sentence model; the
+"real" ones load the packaged all-MiniLM-L6-v2 once per session. The last test scores the
+hold-out sets (tests/data/*_markers_holdout.tsv) and asserts the targets of docs/intents.md.
+"""
+
+from pathlib import Path
+
+import pytest
+
+from conftest import CONFIGS, ROOT
+from chatmpc_core import Context, ParameterSpec
+from chatmpc_core.evaluation import evaluate_extractor, read_dataset
+from chatmpc_core.intents import pick_option
+from chatmpc_plugins.extractors.embedding import load_embedder
+from chatmpc_plugins.extractors.sbert.lexicon import CONTACT, Speller, signed_terms
+from chatmpc_plugins.extractors.sbert.parts import mention_words, split
+from chatmpc_plugins.extractors.sbert_knn import SbertKnnExtractor
+
+NAVIGATION = (ParameterSpec("vase", 0.4, 0.01, 1.0), ParameterSpec("toy", 0.4, 0.01, 1.0))
+DRIVING = tuple(ParameterSpec(n, 0.0, 0.0, 10.0) for n in ("left_front", "front", "right_front"))
+DATA = ROOT / "tests" / "data"
+
+
+def build(embedder, intents="intents/navigation.yaml", parameters=NAVIGATION, **params):
+    params.setdefault("cache", False)
+    return SbertKnnExtractor(
+        SbertKnnExtractor.Params(intents=intents, **params),
+        Context(base_dirs=(CONFIGS,), parameters=parameters),
+        embedder=embedder,
+    )
+
+
+# --- the lexicon: complaints read as what they ask for --------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "prompt",
+    ["you nearly hit the toy", "I don't want you brushing against the toy", "Oh no, you clipped the vase",
+     "that was a close shave with the toy", "you cut it really fine near the vase"],
+)
+def test_a_complaint_about_contact_is_one_term_whatever_its_grammar(prompt):
+    terms = signed_terms(prompt)
+    assert (CONTACT, 1) in terms and all(sign == 1 for _, sign in terms)  # "oh no" negates nothing
+    assert not any(t.startswith("#") and t != CONTACT for t, _ in terms)
+
+
+def test_a_permitted_touch_is_an_approach_not_a_complaint():
+    terms = dict(signed_terms("You can brush past the vase"))
+    assert CONTACT not in terms and terms["#near"] == 1
+
+
+@pytest.mark.parametrize(
+    "prompt, term, sign",
+    [
+        ("You're giving the vase way too much room.", "#room", -1),  # excess: less room wanted
+        ("you're wasting time avoiding the vase", "#far", -1),
+        ("you passed so close to the vase", "#near", -1),  # "so" before a word of nearness
+        ("Stop making such a big circle around the vase.", "#room", -1),
+        ("The vase is sturdy so pass it closely.", "#near", 1),  # "so" as a conjunction
+        ("and then the toy too, go close", "#near", 1),  # "too" at a clause's end means "also"
+        ("u r 2 close 2 the vase", "#near", -1),  # chat spelling: "too close"
+    ],
+)
+def test_excess_flips_what_is_overdone(prompt, term, sign):
+    assert dict(signed_terms(prompt))[term] == sign
+
+
+def test_the_speller_fixes_only_words_the_dictionary_does_not_know():
+    speller = Speller({"careful", "right", "striking"}, dictionary=frozenset({"sticking"}))
+    assert speller("carefull") == "careful" and speller("rigth") == "right"
+    assert speller("sticking") == "sticking" and speller("lef") == "lef"
+
+
+# --- parts: one per named object ----------------------------------------------------------------
+
+
+def test_object_words_are_learned_from_the_intents_file():
+    texts = ["keep away from the cat", "closer to the cat is fine", "mind the lamp", "the lamp is sturdy"]
+    assert mention_words(texts, [0, 0, 1, 1]) == {0: frozenset({"cat"}), 1: frozenset({"lamp"})}
+
+
+def test_a_prompt_naming_two_objects_is_cut_into_their_parts():
+    mentions = {0: frozenset({"vas"}), 1: frozenset({"toy"})}
+    parts = split("Robot, give the vase more room, but you can go closer to the toy.", mentions)
+    assert [(set(p.groups), p.bare) for p in parts] == [({0}, False), ({1}, False)]
+    assert "robot" in parts[0].text and "closer" in parts[1].text
+    both = split("Keep away from both the vase and the toy.", mentions)
+    assert [p.bare for p in both] == [False, True]  # "... and the toy" says nothing of its own
+    elliptic = split("The toy needs more clearance; the vase needs less.", mentions)
+    assert elliptic[1].relation == -1  # "less" where the part before said "more"
+    assert split("Keep away from the vase.", mentions) == []
+
+
+# --- the real model -----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def minilm():
+    return load_embedder(None, Context(base_dirs=(CONFIGS,), parameters=NAVIGATION))
+
+
+@pytest.fixture(scope="session")
+def navigation(minilm):
+    return build(minilm)
+
+
+@pytest.fixture(scope="session")
+def driving(minilm):
+    return build(minilm, "intents/driving.yaml", DRIVING)
+
+
+@pytest.mark.parametrize(
+    "prompt, marker",
+    [
+        ("Back off from the vase a bit, though the toy you can pass tighter.", {"vase": -1, "toy": 1}),
+        ("Don't bother being careful with the vase, yet please stay clear of the toy.", {"vase": 1, "toy": -1}),
+        ("The vase and the toy are both tough, go near them.", {"vase": 1, "toy": 1}),
+        ("You nearly bumped the vase and the toy.", {"vase": -1, "toy": -1}),
+        ("More space for the toy, less for the vase.", {"toy": -1, "vase": 1}),
+    ],
+)
+def test_two_part_prompts_set_both_components(navigation, prompt, marker):
+    got = navigation.extract(prompt)
+    assert got.understood and got.marker == marker, (prompt, got)
+    assert "vase" in got.description and "toy" in got.description
+
+
+@pytest.mark.parametrize(
+    "prompt, marker",
+    [
+        ("Ugh, you almost knocked into the toy again.", {"toy": -1}),
+        ("I really don't want you scraping the vase.", {"vase": -1}),
+        ("That was a close call with the vase.", {"vase": -1}),
+        ("You leave the toy a ridiculous amount of room.", {"toy": 1}),
+        ("You're being far too timid around the vase.", {"vase": 1}),
+    ],
+)
+def test_complaints_ask_for_what_they_mean(navigation, prompt, marker):
+    got = navigation.extract(prompt)
+    assert got.understood and got.marker == marker, (prompt, got)
+
+
+def test_a_scene_report_places_the_obstacle(driving):
+    assert driving.extract("An elk is standing dead ahead of the car.").marker == {"front": 1}
+    assert driving.extract("Two cyclists are riding up ahead on the right.").marker == {"right_front": 1}
+
+
+def test_an_ambiguous_prompt_is_asked_back_and_the_answer_resolves_it(navigation):
+    got = navigation.extract("The vase.")
+    assert not got.understood and got.marker == {} and got.clarification is not None
+    assert "vase" in got.clarification.question
+    assert pick_option(got.clarification, "further").marker == {"vase": -1}
+    assert pick_option(got.clarification, "less").marker == {"vase": 1}
+
+
+def test_the_margin_to_ask_back_is_a_parameter(minilm):
+    eager = build(minilm, ask_margin=1.0)  # any doubt between two directions is a question
+    got = eager.extract("Give the vase a little more room.")
+    assert got.clarification is not None and got.marker == {}
+    never = build(minilm, ask_margin=0.0)
+    assert never.extract("Give the vase a little more room.").marker == {"vase": -1}
+
+
+def test_parts_can_be_switched_off(minilm):
+    single = build(minilm, parts=False)
+    got = single.extract("Give the vase more room, but you can go closer to the toy.")
+    assert len([v for v in got.marker.values() if v]) <= 1
+
+
+# --- the hold-out sets: the numbers docs/intents.md reports ------------------------------------
+
+
+def _score(extractor, name, parameters):
+    samples = read_dataset(DATA / f"{name}_markers_holdout.tsv", None, {p.name for p in parameters})
+    return evaluate_extractor(extractor, samples, [p.name for p in parameters])
+
+
+def test_the_held_out_prompts_meet_the_targets(navigation, driving):
+    nav = _score(navigation, "navigation", NAVIGATION)
+    two = _score(navigation, "twopart", NAVIGATION)
+    drv = _score(driving, "driving", DRIVING)
+    for r in (nav, drv):
+        assert r["accuracy"] >= 0.95, r["errors"]
+        assert r["rejection_rate"] >= 0.90, r["errors"]
+        assert r["markers"]["single"]["wrong_sign"] <= 0.02, r["errors"]
+    assert two["markers"]["multi"]["exact_match"] >= 0.80, two["errors"]
+    assert two["markers"]["multi"]["wrong_sign"] <= 0.05, two["errors"]
