@@ -3,6 +3,8 @@
     python benchmarks/bench_intents.py                 # every alternative, both domains
     python benchmarks/bench_intents.py --only default  # the shipped extractor only
     python benchmarks/bench_intents.py --holdout --json out.json
+    python benchmarks/bench_intents.py --markers            # full-marker sets: exact, wrong sign
+    python benchmarks/bench_intents.py --markers --holdout  # ... and their hold-out sets
 
 Each alternative is the experiment's config with ``--set`` overrides, scored by
 ``chatmpc_core.evaluation.evaluate`` (the same code as ``chatmpc eval-intents``). Torch runs on
@@ -65,6 +67,80 @@ def alternatives(intents: Path, table: Path) -> dict[str, list[str]]:
     }
 
 
+# Full-marker sets (tests/data/<name>_markers_<split>.tsv) by domain.
+MARKER_SETS = {"navigation": ["navigation", "twopart"], "driving": ["driving"]}
+
+
+def marker_alternatives(intents: Path) -> dict[str, list[str]]:
+    sbert = ["extractor.type=sbert_knn", f"extractor.intents={intents}"]
+    return {
+        "regex": ["extractor.type=regex", f"extractor.intents={intents}"],
+        "factored, one component, no questions": [
+            *sbert, "extractor.parts=false", "extractor.ask_margin=0"
+        ],
+        "default (factored, parts, questions)": sbert,
+    }
+
+
+def encoder_ms(datasets: list[Path]) -> tuple[float, float]:
+    """The sentence model's forward pass alone on the same prompts (p50 wall, p50 thread ms):
+    the reference each extractor's latency is compared with."""
+    import numpy as np
+
+    from chatmpc_core import Context
+    from chatmpc_core.evaluation import read_dataset
+    from chatmpc_plugins.extractors.embedding import load_embedder
+
+    embedder = load_embedder(None, Context(base_dirs=(ROOT / "configs",), parameters=()))
+    prompts = [s.prompt for d in datasets for s in read_dataset(d)]
+    embedder.encode(prompts[:1])
+    wall, cpu = [], []
+    for prompt in prompts:
+        start, start_cpu = time.perf_counter(), time.thread_time()
+        embedder.encode([prompt])
+        wall.append((time.perf_counter() - start) * 1e3)
+        cpu.append((time.thread_time() - start_cpu) * 1e3)
+    return float(np.median(wall)), float(np.median(cpu))
+
+
+def run_markers(args) -> list[dict]:
+    """Exact match, any wrong sign, rejection, questions and latency on the full-marker sets."""
+    from chatmpc_core.evaluation import evaluate
+
+    splits = ["dev", "holdout"] if args.holdout else ["dev"]
+    datasets = [ROOT / "tests" / "data" / f"{n}_markers_{sp}.tsv"
+                for d in (args.domain or MARKER_SETS) for n in MARKER_SETS[d] for sp in splits]
+    ref_wall, ref_cpu = encoder_ms(datasets)
+    print(f"reference: the sentence model alone, p50 {ref_wall:.2f} ms wall, {ref_cpu:.2f} ms thread")
+    header = (f"{'set':<20} {'alternative':<40} {'in scope':>8} {'rej':>6} {'exact':>6} {'wrong':>6} "
+              f"{'asked':>6} {'p50 ms':>7} {'cpu ms':>7} {'x model':>7}")
+    print(header)
+    print("-" * len(header))
+    results = []
+    for domain in args.domain or MARKER_SETS:
+        config, intents = DOMAINS[domain]
+        for name, overrides in marker_alternatives(intents).items():
+            if args.only and args.only not in name:
+                continue
+            for set_name in MARKER_SETS[domain]:
+                for split in splits:
+                    dataset = ROOT / "tests" / "data" / f"{set_name}_markers_{split}.tsv"
+                    r = evaluate(config, dataset, overrides)
+                    m = r["markers"]
+                    group = m["multi"] if set_name == "twopart" else m["single"]
+                    pct = lambda v: "     —" if v is None else f"{100 * v:5.1f}%"  # noqa: E731
+                    print(
+                        f"{set_name + ' ' + split:<20} {name:<40} {pct(r['accuracy']):>8} "
+                        f"{pct(r['rejection_rate'])} {pct(group['exact_match'])} {pct(group['wrong_sign'])} "
+                        f"{pct(r['question_rate'])} {r['latency_ms']['p50']:7.2f} {r['cpu_ms']['median']:7.2f} "
+                        f"{r['cpu_ms']['median'] / ref_cpu:7.2f}",
+                        flush=True,
+                    )
+                    results.append({"set": set_name, "split": split, "alternative": name,
+                                    "overrides": overrides, "reference_ms": {"wall": ref_wall, "cpu": ref_cpu}, **r})
+    return results
+
+
 def time_imports() -> float:
     start = time.perf_counter()
     import sentence_transformers  # noqa: F401
@@ -78,6 +154,8 @@ def main() -> None:
     parser.add_argument("--only", help="run only alternatives whose name contains this")
     parser.add_argument("--domain", choices=sorted(DOMAINS), action="append")
     parser.add_argument("--holdout", action="store_true", help="also score the hold-out sets")
+    parser.add_argument("--markers", action="store_true",
+                        help="score the full-marker sets (navigation, two-part, driving) instead")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, help="write every result here")
     args = parser.parse_args()
@@ -92,6 +170,12 @@ def main() -> None:
 
     print(f"imports: torch {torch_s:.2f} s, sentence-transformers + scikit-learn {imports_s:.2f} s; "
           f"torch threads {torch.get_num_threads()}")
+    if args.markers:
+        results = run_markers(args)
+        if args.json:
+            args.json.write_text(json.dumps({"imports_s": {"torch": torch_s, "libraries": imports_s},
+                                             "threads": args.threads, "results": results}, indent=2))
+        return
     results = []
     header = (f"{'domain':<11} {'set':<8} {'alternative':<42} {'acc':>6} {'rej':>6} {'med ms':>7} "
               f"{'p90 ms':>7} {'cpu ms':>7} {'build s':>8}")
