@@ -255,3 +255,20 @@ def combine(
         understood=True,
         description=", ".join([parts[0], *(_lower_first(p) for p in parts[1:])]),
     )
+
+
+_REQUEST_BREAKS = re.compile(
+    r"[.;!?\n\r]+|\s*(?:,\s*)?\b(?:but|while|whereas|however|although|though|on the other hand)\b\s*,?",
+    re.IGNORECASE,
+)
+
+
+def split_requests(text: str, max_parts: int = 3, max_chars: int = 2000) -> list[str]:
+    """The parts of a prompt that may each ask for something (split at sentence ends and
+    contrasting connectives: "but", "while", "however", ...), at most ``max_parts`` (the rest
+    stays with the last part), each with some words; ``text`` beyond ``max_chars`` is ignored."""
+    pieces = [p.strip(" ,") for p in _REQUEST_BREAKS.split(text[:max_chars])]
+    pieces = [p for p in pieces if re.search(r"\w", p)]
+    if len(pieces) > max_parts:
+        pieces = pieces[: max_parts - 1] + [", ".join(pieces[max_parts - 1:])]
+    return pieces

@@ -154,9 +154,61 @@ def test_none_winning_is_not_understood():
 def test_a_small_margin_between_the_two_best_is_not_understood():
     close = Scripted(by_label({"away_from_vase": -1.0, "away_from_toy": -1.02}))
     assert not extractor(close, min_margin=0.05).extract("Too close!").understood
-    assert extractor(close, min_margin=0.0).extract("Too close!").name == "away_from_vase"
+    assert extractor(close, min_margin=0.0, ask_margin=0.0).extract("Too close!").name == "away_from_vase"
     clear = Scripted(by_label({"away_from_vase": -1.0, "away_from_toy": -4.0}))
     assert extractor(clear, min_margin=0.05).extract("Too close!").understood
+
+
+def test_two_intents_about_equally_likely_make_a_question():
+    close = Scripted(by_label({"away_from_vase": -1.0, "away_from_toy": -1.02}))
+    intent = extractor(close, ask_margin=0.1).extract("Too close!")
+    assert not intent.understood and intent.clarification.question == (
+        "Keeping more distance from the vase, or keeping more distance from the toy?")
+    torn = Scripted(by_label({"away_from_vase": -1.0, "closer_to_vase": -1.05}))
+    intent = extractor(torn, ask_margin=0.1).extract("the vase...")
+    assert intent.clarification.question == "More distance from the vase, or less?"
+    # An intent close to "none" is not a question: it is not understood.
+    unsure = Scripted(by_label({"away_from_vase": -1.0, "none": -1.02}))
+    intent = extractor(unsure, ask_margin=0.1).extract("hmm")
+    assert not intent.understood and intent.clarification is None
+
+
+def test_a_prompt_in_parts_gets_a_marker_with_several_components():
+    def by_part(prompt, label):
+        said = query(prompt)
+        wanted = ("away_from_vase" if "vase" in said and "room" in said
+                  else "closer_to_toy" if "toy" in said and "closer" in said else "none")
+        return -0.1 if label.strip() == wanted else -5.0
+
+    backend = Scripted(by_part)
+    intent = extractor(backend).extract("Give the vase more room, but you can go closer to the toy.")
+    assert intent.understood and intent.marker == {"vase": -1, "toy": 1}
+    assert intent.description == "Keeping more distance from the vase, allowing the robot closer to the toy"
+    asked = [query(p) for p, _ in backend.calls]
+    assert asked == ["Give the vase more room", "you can go closer to the toy"]
+    single = extractor(Scripted(by_part), split_requests=False).extract(
+        "Give the vase more room, but you can go closer to the toy.")
+    assert single.marker == {"vase": -1}
+
+
+def test_parts_pulling_one_parameter_both_ways_make_a_question():
+    def by_part(prompt, label):
+        said = query(prompt)
+        wanted = "away_from_vase" if "away" in said else "closer_to_vase" if "closer" in said else "closer_to_toy"
+        return -0.1 if label.strip() == wanted else -5.0
+
+    ex = extractor(Scripted(by_part))
+    intent = ex.extract("Keep away from the vase. But go closer to the vase")
+    assert intent.clarification.question == "More distance from the vase, or less?"
+    # A part that is sure stays in both options of a part that is not.
+    def unsure_about_vase(prompt, label):
+        said = query(prompt)
+        if "toy" in said:
+            return -0.1 if label.strip() == "closer_to_toy" else -5.0
+        return -1.0 if label.strip() in ("away_from_vase", "closer_to_vase") else -5.0
+
+    intent = extractor(Scripted(unsure_about_vase)).extract("The vase, hmm. Go closer to the toy.")
+    assert [o.marker for o in intent.clarification.options] == [{"toy": 1, "vase": -1}, {"toy": 1, "vase": 1}]
 
 
 def test_min_confidence():

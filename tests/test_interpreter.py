@@ -96,7 +96,7 @@ class Scripted(IntentExtractor):
 
 
 def two_parameter_interpreter(answers, **kwargs):
-    from plugins.updaters.additive import AdditiveUpdater
+    from chatmpc_plugins.updaters.additive import AdditiveUpdater
 
     updater = AdditiveUpdater(AdditiveUpdater.Params(eta0=0.2, gamma=0.5), None)
     return Interpreter(Scripted(answers), updater, TWO, **kwargs)

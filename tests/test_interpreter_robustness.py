@@ -12,7 +12,7 @@ from conftest import CONFIGS
 from chatmpc_core import Clarification, Intent, IntentExtractor, Option, ParameterSpec
 from chatmpc_core.interfaces import UpdaterState
 from chatmpc_core.interpreter import Interpreter
-from plugins.updaters.additive import AdditiveUpdater
+from chatmpc_plugins.updaters.additive import AdditiveUpdater
 
 SPECS = [ParameterSpec("vase", 0.4, 0.01, 1.0), ParameterSpec("toy", 0.4, 0.01, 1.0)]
 

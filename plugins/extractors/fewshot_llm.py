@@ -13,7 +13,13 @@ likely; the model's free text is never read. Two ways to rate a label:
 The examples shown can be the nearest ones to the prompt (by sentence embeddings, or by shared
 words when no embedder is installed) instead of a fixed selection. The model's answer is not
 trusted blindly: "none" winning, or a small gap between the two best labels' probabilities,
-gives 'not understood' and the zero marker. A slow or failing backend raises, which the
+gives 'not understood' and the zero marker; two intents within ``ask_margin`` of each other make
+it ask back (which way, for opposite directions of one parameter; else which of the two).
+
+A prompt with several parts ("Give the vase more room, but you can go closer to the toy") is
+classified part by part (cut at sentence ends and "but", "while", "however", ...); the parts'
+intents make one marker with several components, and parts that pull one parameter both ways
+make a question. A slow or failing backend raises, which the
 interpreter turns into 'not understood, nothing changed'.
 """
 
@@ -33,7 +39,17 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.errors import ComponentError
-from chatmpc_core.intents import IntentSpec, describe, load_intents, understood
+from chatmpc_core.interfaces import Clarification, Option
+from chatmpc_core.intents import (
+    IntentSpec,
+    combine,
+    describe,
+    direction_question,
+    load_intents,
+    split_requests,
+    understood,
+    which_question,
+)
 from chatmpc_core.llm import LLMBackend, LLMError, LLMTimeout
 
 # Out-of-scope demonstrations: an intents file only holds prompts that move θ, and a model that
@@ -131,6 +147,17 @@ class FewShotParams(Params):
     min_confidence: float = Field(
         0.0, ge=0.0, le=1.0, description="Not understood when the best label's probability is lower."
     )
+    ask_margin: float = Field(
+        0.1, ge=0.0, le=1.0,
+        description="Ask back which is meant when the two best labels are intents whose "
+        "probabilities are closer than this (0: never ask).",
+    )
+    split_requests: bool = Field(
+        True,
+        description="Classify each part of a prompt (split at sentence ends and 'but', 'while', "
+        "'however', ...) on its own, so one prompt may set several parameters.",
+    )
+    max_parts: int = Field(3, ge=1, le=8, description="Parts of a prompt classified at most.")
     timeout_s: float = Field(10.0, gt=0, description="Longest wait for the model per prompt.")
     instruction: str = Field(DEFAULT_INSTRUCTION, description="The prompt's first line.")
 
@@ -251,6 +278,8 @@ class FewShotLLMExtractor(IntentExtractor):
         self.retriever = self._retriever()
         self.backend = backend if backend is not None else self._backend()
         self._executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="chatmpc-llm")
+        # The interpreter waits a little longer than this extractor's own deadline.
+        self.time_budget_s = params.timeout_s + 1.0
         self._prior: dict[tuple, np.ndarray] = {}
 
     # --- building --------------------------------------------------------------------------------
@@ -364,6 +393,29 @@ class FewShotLLMExtractor(IntentExtractor):
         return np.array(values)
 
     def _classify(self, prompt: str) -> Intent:
+        """The whole prompt's intent, or its parts' intents together when it has several."""
+        parts = split_requests(prompt, self.params.max_parts) if self.params.split_requests else []
+        if len(parts) <= 1:
+            return self._classify_one(prompt)
+        results = [self._classify_one(part) for part in parts]
+        said = [r for r in results if r.understood]
+        asked = [r for r in results if r.clarification is not None]
+        if not said and not asked:
+            return self._classify_one(prompt)  # the parts may mean something only together
+        if asked:
+            settled = combine(prompt, [self.by_label[r.name] for r in said], self.intents, 1.0)
+            if settled.clarification is not None:
+                return settled
+            known = {k: v for k, v in settled.marker.items() if v}
+            question = asked[0].clarification
+            options = tuple(
+                Option(o.label, {**known, **o.marker}, o.answers) for o in question.options
+            )
+            return Intent.asking(prompt, Clarification(question.question, options), asked[0].confidence)
+        confidence = min(r.confidence for r in said)
+        return combine(prompt, [self.by_label[r.name] for r in said], self.intents, confidence)
+
+    def _classify_one(self, prompt: str) -> Intent:
         p = self.params
         if not self.backend.can_score:
             text = self.direct_prompt(prompt, self.demonstrations(prompt))
@@ -383,9 +435,22 @@ class FewShotLLMExtractor(IntentExtractor):
         best = int(order[0])
         margin = float(probs[best] - (probs[order[1]] if len(order) > 1 else 0.0))
         label, confidence = self.labels[best], float(probs[best])
+        if len(order) > 1 and margin < p.ask_margin:
+            runner_up = self.labels[int(order[1])]
+            if label in self.by_label and runner_up in self.by_label:
+                return Intent.asking(prompt, self.question(label, runner_up), confidence)
         if margin < margin_needed or confidence < p.min_confidence:
             return Intent.not_understood(prompt, confidence)
         return self._intent(prompt, label, confidence)
+
+    def question(self, first: str, second: str) -> Clarification:
+        """What to ask when intents ``first`` and ``second`` fit about equally: which way, when
+        they move one parameter in opposite directions, else which of the two."""
+        a, b = self.by_label[first], self.by_label[second]
+        torn = [k for k, v in a.marker.items() if v and b.marker.get(k) == -v]
+        if torn:
+            return direction_question(torn[0], self.intents)
+        return which_question([a, b])
 
     def _intent(self, prompt: str, label: str, confidence: float) -> Intent:
         if label == self.params.none_label:
