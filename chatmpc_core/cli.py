@@ -179,9 +179,17 @@ def interpret(
     items = list(prompts or [])
     if file is not None:
         try:
-            items += [line.strip() for line in file.read_text(encoding="utf-8").splitlines() if line.strip()]
+            text = file.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"{file}: cannot read ({exc.strerror})") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"{file}: not UTF-8 text (byte {exc.start})") from None
+        # Exactly one prompt per "\n" line (str.splitlines would also cut at vertical tabs,
+        # form feeds, U+2028 ...); every line, even an empty one, gets an answer.
+        lines = text.split("\n")
+        if lines and lines[-1] == "":
+            lines.pop()
+        items += [line.removesuffix("\r") for line in lines]
     if not items:
         raise ConfigError("give at least one prompt, or --file")
     exp = load_experiment(config, overrides)

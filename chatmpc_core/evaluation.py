@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from chatmpc_core.errors import ConfigError, Problem
-from chatmpc_core.interfaces import IntentExtractor
+from chatmpc_core.interfaces import Intent, IntentExtractor
 
 NONE = "none"
 QUESTION = "question"
@@ -142,7 +142,10 @@ def evaluate_extractor(
     extractor: IntentExtractor, samples: list[Sample], parameters: list[str] | None = None
 ) -> dict:
     """Run ``extractor`` on every sample; see :func:`evaluate` for the result's shape."""
-    extractor.extract(samples[0].prompt)  # first call may pay one-off set-up; not a latency
+    try:
+        extractor.extract(samples[0].prompt)  # first call may pay one-off set-up; not a latency
+    except Exception:
+        pass  # counted below, where the same prompt is asked again
     markers_of = intent_markers(extractor)
     parameters = parameters or parameter_names(extractor)
     confusion: dict[str, dict[str, int]] = {}
@@ -150,9 +153,15 @@ def evaluate_extractor(
     errors, latencies, cpu = [], [], []
     scored = exact = wrong = spurious = questions = 0
     groups = {"single": [0, 0, 0], "multi": [0, 0, 0]}  # n, exact, wrong sign
+    failures = 0
     for s in samples:
         start, start_cpu = time.perf_counter(), time.thread_time()
-        intent = extractor.extract(s.prompt)
+        try:
+            intent = extractor.extract(s.prompt)
+            failed = None
+        except Exception as exc:  # one failing prompt is a wrong answer, not the end of the run
+            intent, failed = Intent.not_understood(s.prompt), f"{type(exc).__name__}: {exc}"
+            failures += 1
         latencies.append((time.perf_counter() - start) * 1e3)
         cpu.append((time.thread_time() - start_cpu) * 1e3)
         asked = getattr(intent, "clarification", None) is not None
@@ -186,6 +195,7 @@ def evaluate_extractor(
             errors.append({
                 "line": s.line, "prompt": s.prompt, "expected": s.intent, "got": got,
                 "confidence": round(float(intent.confidence), 4), "wrong_sign": wrong_here,
+                **({"error": failed} if failed else {}),
             })
     per_intent = {}
     for name in sorted(confusion, key=lambda n: (n == NONE, n)):
@@ -204,6 +214,7 @@ def evaluate_extractor(
         "rejection_rate": _ratio(confusion.get(NONE, {}).get(NONE, 0), out_scope),
         "false_rejection_rate": _ratio(in_rejected, len(in_scope)),
         "question_rate": _ratio(questions, len(samples)),
+        "failures": failures,
         "markers": {
             "n": scored,
             "exact_match": _ratio(exact, scored),
@@ -238,7 +249,8 @@ def evaluate(config: Path, dataset: Path, overrides: list[str] | None = None) ->
     ``counts`` {prompts, in_scope, out_of_scope}, ``accuracy`` (in-scope prompts given their
     intent, or exactly their marker), ``rejection_rate`` (out-of-scope prompts rejected),
     ``false_rejection_rate`` (in-scope prompts rejected), ``question_rate`` (prompts answered
-    with a question), ``markers`` {n, exact_match, wrong_sign (any component moved against
+    with a question), ``failures`` (prompts on which the extractor raised: counted as not
+    understood, the error in ``errors``), ``markers`` {n, exact_match, wrong_sign (any component moved against
     the label), spurious (a component moved that the label leaves at 0), single and multi:
     {n, exact_match, wrong_sign} over prompts with one or several labelled components},
     ``component_confusion`` {parameter: {expected sign: {predicted sign or "?" for a question:
@@ -297,6 +309,8 @@ def format_report(result: dict) -> str:
                     f"    {title:<13} {g['n']:4d} prompts   exact {_pct(g['exact_match'])}   "
                     f"any wrong sign {_pct(g['wrong_sign'])}"
                 ))
+    if result.get("failures"):
+        lines.append(f"  failures      {result['failures']:4d} prompts raised (counted as not understood)")
     build = result.get("build_seconds") or {}
     if build:
         parts = [f"experiment {build['experiment']:.2f} s"] if build.get("experiment") is not None else []

@@ -15,8 +15,9 @@ def test_interpret_json_one_object_per_prompt(chatmpc, tmp_path):
     assert result.returncode == 0, result.stderr
     rows = [json.loads(line) for line in result.stdout.splitlines()]
     assert [r["prompt"] for r in rows] == [
-        "Separate from the vase.", "is it going to rain?", "Too close to the toy.", "undo"]
-    vase, rain, toy, undo = rows
+        "Separate from the vase.", "is it going to rain?", "Too close to the toy.", "", "undo"]
+    vase, rain, toy, empty, undo = rows  # every line of the file is answered, even an empty one
+    assert not empty["understood"] and empty["theta"] == toy["theta"]
     assert vase["intent"] == "away_from_vase" and vase["marker"] == {"vase": -1, "toy": 0}
     assert vase["understood"] and 0 <= vase["confidence"] <= 1
     assert rain["intent"] is None and rain["marker"] == {"vase": 0, "toy": 0} and not rain["understood"]

@@ -169,3 +169,20 @@ def test_marker_scores_count_exact_matches_wrong_signs_questions_and_components(
     assert 0 <= r["latency_ms"]["p50"] <= r["latency_ms"]["p95"]
     text = format_report(r)
     assert "exact 60.0%   any wrong sign 20.0%" in text and "asked back 0.0%" in text
+
+
+def test_a_prompt_on_which_the_extractor_raises_counts_as_not_understood():
+    from chatmpc_core import Intent, IntentExtractor
+    from chatmpc_core.evaluation import Sample, evaluate_extractor
+
+    class Flaky(IntentExtractor):
+        def extract(self, prompt):
+            if "boom" in prompt:
+                raise TimeoutError("too slow")
+            return Intent(prompt, "x", {"vase": -1}, 1.0, True)
+
+    r = evaluate_extractor(Flaky(None, None), [
+        Sample(1, "vase=-1", "go", {"vase": -1}), Sample(2, "vase=-1", "boom", {"vase": -1})])
+    assert r["failures"] == 1 and r["markers"]["exact_match"] == 0.5
+    assert r["errors"] == [{"line": 2, "prompt": "boom", "expected": "vase=-1", "got": "none",
+                            "confidence": 0.0, "wrong_sign": False, "error": "TimeoutError: too slow"}]

@@ -136,3 +136,18 @@ def test_a_marker_naming_an_unknown_parameter_ends_the_run_normally(chatmpc, tmp
     events = [json.loads(line) for line in (tmp_path / "r" / "events.jsonl").read_text().splitlines()]
     answered = [e for e in events if e["event"] == "interpretation"]
     assert answered and all("unknown parameter(s)" in e["error"] for e in answered)
+
+
+def test_interpret_file_reads_exactly_one_prompt_per_newline_and_answers_every_line(chatmpc, tmp_path):
+    prompts = tmp_path / "p.txt"
+    prompts.write_bytes("Separate from the vase.\x0bgo closer to the vase\r\n\nhello\u2028there\x0cyou\n".encode())
+    done = chatmpc("interpret", CONFIGS / "navigation_env_a_regex.yaml", "--file", prompts, "--json")
+    assert done.returncode == 0, done.stderr
+    rows = [json.loads(line) for line in done.stdout.split("\n") if line]
+    assert [r["prompt"] for r in rows] == [
+        "Separate from the vase.\x0bgo closer to the vase", "", "hello\u2028there\x0cyou"]
+    assert all(r["reply"] for r in rows)
+    bad = tmp_path / "bad.txt"
+    bad.write_bytes(b"caf\xe9\n")
+    done = chatmpc("interpret", CONFIGS / "navigation_env_a_regex.yaml", "--file", bad)
+    assert done.returncode == 2 and "not UTF-8" in done.stderr and "Traceback" not in done.stderr
