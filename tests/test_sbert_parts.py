@@ -155,6 +155,12 @@ def test_an_ambiguous_prompt_is_asked_back_and_the_answer_resolves_it(navigation
     assert pick_option(got.clarification, "less").marker == {"vase": 1}
 
 
+def test_contradicting_asks_about_one_parameter_are_asked_back(navigation):
+    got = navigation.extract("Please stay away from the vase, but also pass nearer to the vase.")
+    assert got.clarification is not None and got.marker == {}
+    assert navigation.extract("Stay away from the vase, it breaks easily, keep clear of the vase.").marker == {"vase": -1}
+
+
 def test_the_margin_to_ask_back_is_a_parameter(minilm):
     eager = build(minilm, ask_margin=1.0)  # any doubt between two directions is a question
     got = eager.extract("Give the vase a little more room.")

@@ -44,7 +44,7 @@ from chatmpc_plugins.extractors.embedding import (  # noqa: F401  (the plugin's 
 )
 from chatmpc_plugins.extractors.sbert.classifiers import Classifier, Factored, FlatLogReg, Knn, TrainingSet
 from chatmpc_plugins.extractors.sbert.lexicon import signed_terms, stem, word_pairs  # noqa: F401
-from chatmpc_plugins.extractors.sbert.parts import split
+from chatmpc_plugins.extractors.sbert.parts import naming_clauses, split
 
 DATA = Path(__file__).parent / "sbert" / "data"
 
@@ -187,6 +187,9 @@ class SbertKnnExtractor(IntentExtractor):
             parts = split(prompt, self.mentions, self.classifier.vocab.speller)
             if parts:
                 return self._several(prompt, parts, p, p_none)
+            torn = self._contradiction(prompt)
+            if torn is not None:
+                return self._ask(prompt, torn, {}, float(p.max()))
         order = np.argsort(-p)
         best = int(order[0])
         confidence = float(p[best])
@@ -202,6 +205,19 @@ class SbertKnnExtractor(IntentExtractor):
         if p_none >= confidence or confidence < self.params.min_confidence or confidence - second < self.params.min_margin:
             return Intent.not_understood(prompt, confidence)
         return understood(self.intents[best], prompt, confidence)
+
+    def _contradiction(self, prompt: str):
+        """The intent of a parameter that two clauses move both ways ("keep away from the vase,
+        but you can go closer to the vase"), or None."""
+        clf = self.classifier
+        for g, clauses in naming_clauses(prompt, self.mentions, clf.vocab.speller).items():
+            if g not in clf.pairs or len(clauses) < 2:
+                continue
+            ups = [clf.up(c, None, g) for c in clauses if clf.evidence(c, g) >= clf.MIN_EVIDENCE]
+            m = 0.5 + self.params.ask_margin / 2
+            if ups and max(ups) > m and min(ups) < 1 - m:
+                return self.intents[clf.pairs[g][0]]
+        return None
 
     def _pair_of(self, intent: int) -> tuple[int, int] | None:
         if not isinstance(self.classifier, Factored):

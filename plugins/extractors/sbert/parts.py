@@ -58,10 +58,7 @@ class Part:
     ("less" after "more"), 0 when it cannot be told."""
 
 
-def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str], str] | None = None) -> list[Part]:
-    """The parts of ``text``, one per run of clauses about one group; a single part (or none)
-    when the text names fewer than two groups."""
-    word_group = {w: g for g, ws in mentions.items() for w in ws}
+def _clauses(text: str, correct) -> list[list[str]]:
     clauses: list[list[str]] = [[]]
     for token in tokens(text):
         if token in ".,;:!?" or token in CONNECTIVES:
@@ -69,7 +66,25 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
                 clauses.append([])
         else:
             clauses[-1].append(correct(token) if correct and token not in FUNCTION_WORDS else token)
-    clauses = [c for c in clauses if c]
+    return [c for c in clauses if c]
+
+
+def naming_clauses(text: str, mentions: dict[int, frozenset[str]], correct=None) -> dict[int, list[str]]:
+    """Per group, the clauses of ``text`` that name its object: "keep away from the vase, but
+    you can go closer to the vase" has two about the vase (which may contradict each other)."""
+    word_group = {w: g for g, ws in mentions.items() for w in ws}
+    out: dict[int, list[str]] = {}
+    for clause in _clauses(text, correct):
+        for g in {word_group[stem(w)] for w in clause if stem(w) in word_group}:
+            out.setdefault(g, []).append(" ".join(clause))
+    return out
+
+
+def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str], str] | None = None) -> list[Part]:
+    """The parts of ``text``, one per run of clauses about one group; a single part (or none)
+    when the text names fewer than two groups."""
+    word_group = {w: g for g, ws in mentions.items() for w in ws}
+    clauses = _clauses(text, correct)
     named = [frozenset(word_group[stem(w)] for w in c if stem(w) in word_group) for c in clauses]
     if len(set().union(*named)) < 2:
         return []
