@@ -199,7 +199,8 @@ def interpret(
             row = result.as_dict()
             keys = ("prompt", "intent", "marker", "confidence", "understood", "command")
             out = {**{k: row[k] for k in keys}, "theta": row["theta_after"], "reply": row["reply"]}
-            typer.echo(json.dumps(out, ensure_ascii=False))
+            out.update({k: row[k] for k in ("question", "answered_question", "error") if row[k]})
+            typer.echo(json.dumps(out, ensure_ascii=False, allow_nan=False))
         else:
             typer.echo(f"> {prompt}\n  {result.reply}")
 
