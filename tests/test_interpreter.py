@@ -191,3 +191,15 @@ def test_a_question_between_trials_is_answered_before_the_next(tmp_path, registr
     assert [o["marker"] for o in asked["options"]] == [{"gain": 1}, {"gain": -1}]
     assert answered["trial"] == 3 and answered["answered_question"] == told[0]
     assert answered["marker"] == {"gain": 1} and answered["theta_after"] == pytest.approx({"gain": 0.7})
+
+
+def test_which_of_two_is_answered_by_a_word_only_one_option_has_and_undo_drops_a_question():
+    which = which_question([NAVIGATION_INTENTS[2], NAVIGATION_INTENTS[3]])
+    interpreter = two_parameter_interpreter({"too close!": lambda p: Intent.asking(p, which)})
+    interpreter.interpret("too close!")
+    result = interpreter.interpret("the toy")
+    assert result.answered_question == which.question
+    assert result.theta_after == pytest.approx({"vase": 0.4, "toy": 0.2})
+    interpreter.interpret("too close!")
+    assert interpreter.interpret("undo").command == "undo" and interpreter.pending is None
+    assert not interpreter.interpret("the toy").changed
