@@ -20,6 +20,7 @@ _EXPORTS = {
         name: "chatmpc_core.interfaces"
         for name in (
             "Action",
+            "Clarification",
             "Component",
             "Context",
             "Controller",
@@ -32,6 +33,7 @@ _EXPORTS = {
             "Marker",
             "Obstacle",
             "Observation",
+            "Option",
             "ParameterSpec",
             "ParameterUpdater",
             "Params",

@@ -326,6 +326,7 @@ def interpret(
             row = exp.interpreter.interpret(prompt).as_dict()
             keys = ("prompt", "intent", "marker", "confidence", "understood", "command")
             out = {**{k: row[k] for k in keys}, "theta": row["theta_after"], "reply": row["reply"]}
+            out.update({k: row[k] for k in ("question", "answered_question", "error") if row[k]})
         if as_json:
             typer.echo(strict_json(out, ensure_ascii=False))
         else:
@@ -351,11 +352,11 @@ def prompt_lines(file: Path) -> list[str]:
 @guarded
 def eval_intents(
     config: Path = typer.Argument(..., help="Experiment YAML file (its extractor is evaluated)."),
-    dataset: Path = typer.Argument(..., help="Labelled prompts: one 'intent<TAB>prompt' per line; intent 'none' = out of scope."),
+    dataset: Path = typer.Argument(..., help="Labelled prompts: one 'intent<TAB>prompt' or 'vase=-1,toy=+1<TAB>prompt' per line; 'none' = out of scope."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     overrides: Optional[List[str]] = SetOption,
 ):
-    """Accuracy, per-intent confusion, out-of-scope rejection and latency of an extractor."""
+    """Accuracy, exact markers, wrong signs, confusion, questions, rejection and latency of an extractor."""
     from chatmpc_core.evaluation import evaluate, format_report
 
     result = evaluate(config, dataset, overrides)
