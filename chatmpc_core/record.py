@@ -138,6 +138,10 @@ class SafeFolder:
 
     def __init__(self, root: Path) -> None:
         self.root = Path(root)
+        self.fd: int | None = None
+        self._open()
+
+    def _open(self) -> None:
         if self.root.is_symlink():
             raise _refuse(self.root, "the output folder is a symbolic link")
         try:
@@ -152,6 +156,10 @@ class SafeFolder:
             raise _refuse(self.root, f"cannot open the output folder ({exc.strerror})") from None
 
     def _dir_of(self, rel: str, create: bool = True) -> tuple[int, str, Path]:
+        if self.fd is None:
+            # Written to after close (a session completing its summary): opened again, as
+            # safely as the first time; never a path relative to the working directory.
+            self._open()
         parts = rel.split("/")
         for part in parts:
             _check_part(part, self.root)
@@ -319,7 +327,10 @@ class RunRecord:
 
     def summary(self, data: dict) -> None:
         extra = {k: self.meta[k] for k in ("replayed_from",) if k in self.meta}
+        closed = self.folder.fd is None  # the session completes the summary after the run
         write_json_atomic("summary.json", {"record_format": RECORD_FORMAT, **data, **extra}, self.folder)
+        if closed:
+            self.folder.close()
 
     def open(self, rel: str, mode: str = "wb", **kwargs: Any):
         """A file below the record's folder (e.g. ``figures/theta.png``), opened safely."""

@@ -477,3 +477,20 @@ def test_three_hundred_mutated_configs_end_cleanly(tmp_path):
 def test_hostile_files_end_cleanly(tmp_path):
     report = reliability.hostile_files(tmp_path)
     assert report["clean"] == report["cases"] and report["leaked"] == 0, report["unclean"]
+
+
+def test_a_summary_written_after_close_stays_in_the_record_folder(tmp_path, monkeypatch):
+    # The session completes the summary after the runner closed the record; a closed folder
+    # must never fall back to paths relative to the working directory.
+    from chatmpc_core.record import RunRecord
+
+    elsewhere = tmp_path / "cwd"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    record = RunRecord(tmp_path / "run", {"name": "x"}, {})
+    record.summary({"complete": False})
+    record.close()
+    record.summary({"complete": True})
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["complete"] is True
+    assert list(elsewhere.iterdir()) == []
+    assert record.folder.fd is None
