@@ -1,0 +1,88 @@
+"""Record the rows of the bundled sweeps (configs/sweeps/) at their fixed seeds, shrunk to a
+few draws per grid cell, and compare them with a saved reference, row for row.
+
+    python benchmarks/sweep_rows.py                 # compare with tests/data/sweep_reference.jsonl
+    python benchmarks/sweep_rows.py --write         # (re)write the reference
+
+The bundled files are copied with their folder tree (so relative paths, and with them every
+run's key and seed, stay as in the originals); only ``draws`` and ``max_trials`` are lowered.
+tests/test_sweep_reference.py runs the same comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+REFERENCE = ROOT / "tests" / "data" / "sweep_reference.jsonl"
+# Sweep file → (draws per cell, closed-loop trials at most).
+SHRINK = {"theory.yaml": (4, None), "closed_loop.yaml": (1, 2)}
+
+
+def _shrink(data: dict, draws: int, trials: int | None) -> dict:
+    for block in [data, *(data.get("blocks") or [])]:
+        if "draws" in block or block is data:
+            block["draws"] = min(int(block.get("draws", draws)), draws)
+        if trials is not None:
+            block["max_trials"] = trials
+    return data
+
+
+def record_rows() -> list[dict]:
+    """Rows of the shrunk bundled sweeps, in each sweep's run order, one process, no plots."""
+    from chatmpc_core.sweep import run_sweep
+
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        configs = Path(tmp) / "configs"
+        shutil.copytree(ROOT / "configs", configs)
+        for name, (draws, trials) in SHRINK.items():
+            path = configs / "sweeps" / name
+            data = _shrink(yaml.safe_load(path.read_text(encoding="utf-8")), draws, trials)
+            path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+            outcome = run_sweep(path, Path(tmp) / "out" / name, plots=False)
+            rows += [{"sweep": name, **json.loads(json.dumps(r))} for r in outcome.rows]
+    return rows
+
+
+def read_reference(path: Path = REFERENCE) -> list[dict]:
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
+
+
+def compare(rows: list[dict], reference: list[dict]) -> list[str]:
+    """What differs, row by row (empty: identical)."""
+    problems = []
+    if len(rows) != len(reference):
+        problems.append(f"{len(rows)} rows, the reference has {len(reference)}")
+    for i, (got, want) in enumerate(zip(rows, reference)):
+        if got != want:
+            keys = sorted(k for k in set(got) | set(want) if got.get(k) != want.get(k))
+            problems.append(f"row {i} ({want.get('sweep')}, {want.get('key')}): {', '.join(keys)} differ")
+    return problems
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--write", action="store_true", help="write the reference instead")
+    args = parser.parse_args()
+    rows = record_rows()
+    if args.write:
+        REFERENCE.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in rows), encoding="utf-8")
+        print(f"wrote {len(rows)} rows to {REFERENCE.relative_to(ROOT)}")
+        return 0
+    problems = compare(rows, read_reference())
+    print(f"{len(rows)} rows: " + ("identical to the reference, row for row" if not problems else "DIFFERENT"))
+    for p in problems[:20]:
+        print("  " + p)
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
