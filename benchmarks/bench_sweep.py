@@ -87,7 +87,7 @@ def bench_users(tmp: Path, users: int, per_user: int) -> dict:
     _, t = timed(f"the same users one by one through the plugin classes ({per_user} users)",
                  lambda: [r for task in tasks_for(sweep, sweep.runs) for r in run_task(task)])
     out["plugins_users_per_minute_1_core"] = round(per_user / t * 60)
-    out["mean_prompts"] = round(sum(r["prompts"] for r in rows) / len(rows), 2)
+    out["mean_prompts"] = round(sum(r.prompts for r in rows) / len(rows), 2)
     return out
 
 
@@ -128,6 +128,8 @@ def bench_loop(tmp: Path, runs: int, ray: bool) -> dict:
 def profile_loop(tmp: Path) -> dict:
     """One closed-loop run in this process, after the worker's one-off build and compile."""
     from chatmpc_core import sweep as sw
+    from chatmpc_core.sweep.closed_loop import base_experiment
+    from chatmpc_core.sweep.components import CACHE
 
     print("profile of one closed-loop run")
     path = tmp / "profile.yaml"
@@ -136,15 +138,16 @@ def profile_loop(tmp: Path) -> dict:
         templates=CONFIGS / "users" / "navigation_templates.yaml", draws=2,
     ))
     swp = sw.load_sweep(path)
-    sw._CACHE.pop("experiments", None)  # measure the worker's one-off build and compile too
+    CACHE.experiments.clear()  # measure the worker's one-off build and compile too
     first, second = swp.runs[:2]
     base = str(swp.base_dir)
     _, t_build = timed("build the experiment and compile the controller (once per worker)",
-                       lambda: sw._experiment((swp.base_dir / first.inputs["experiment"]).resolve(), []))
+                       lambda: base_experiment((swp.base_dir / first.inputs.experiment).resolve(), [],
+                                               first.inputs.max_trials))
     profiler = cProfile.Profile()
     start = time.perf_counter()
     profiler.enable()
-    row = sw.run_task({"engine": "closed_loop", "base_dir": base, "runs": [(second.key, second.inputs)]})[0]
+    row = sw.run_task(sw.Task("closed_loop", base, [second]))[0].as_dict()
     profiler.disable()
     t_run = time.perf_counter() - start
     steps = sum(t["steps"] for t in row["per_trial"])

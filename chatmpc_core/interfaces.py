@@ -12,7 +12,7 @@ import zlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import Any, ClassVar, Literal, Mapping, Sequence
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -236,6 +236,52 @@ class User(Component, ABC):
 
     def tell(self, reply: str) -> None:
         """The interpreter's answer to the user's last prompt."""
+
+
+# --- capabilities of simulated users (what a sweep may ask of them) ----------------------------
+
+
+class SimulatedUser(User):
+    """A user that knows the marker each of its sentences means, and when it is satisfied.
+
+    Sweeps run such users without a plant (``updater_only``) and count what the extractor
+    misunderstood. Implementations keep, after each ``before_trial``: ``meant``, the marker meant
+    this round (None: silent); ``utterances``, its sentences with the one-hot marker each means;
+    ``log``, every utterance so far; ``prompts``, the rounds it spoke in so far."""
+
+    meant: dict[str, int] | None
+    utterances: list[tuple[str, dict[str, int]]]
+    log: list[tuple[str, dict[str, int]]]
+    prompts: int
+
+    @abstractmethod
+    def satisfied(self) -> bool:
+        """Whether the θ it was last told (or the trial it last saw) is acceptable."""
+
+
+@dataclass(frozen=True)
+class BatchRule:
+    """What a θ user wants, said so that many of them can be simulated at once.
+
+    ``assumption`` is the paper's: 1, it asks for -sgn(θ_i - θ*_i) on every parameter every
+    round (the gradient oracle of Theorem 1); 2, it is silent about θ_i inside
+    [θ*_i - ε_i, θ*_i + ε_i] (Theorem 2). It speaks as :func:`chatmpc_core.simulated.batch_marker`
+    says, with ``choose``, ``p_missing`` and ``p_wrong``."""
+
+    assumption: Literal[1, 2]
+    choose: str
+    p_missing: float
+    p_wrong: float
+
+
+class BatchUser(SimulatedUser):
+    """A simulated user that holds θ* (and ε) and decides from θ alone, by a declared rule."""
+
+    @classmethod
+    @abstractmethod
+    def batch_rule(cls, params: Params) -> BatchRule | None:
+        """The rule this class follows with ``params`` (None: run it one by one). A subclass
+        that changes what the user says must override it."""
 
 
 # --- build context -------------------------------------------------------------------------------

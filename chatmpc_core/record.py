@@ -18,7 +18,7 @@ import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Protocol
 
 import yaml
 
@@ -65,6 +65,17 @@ def write_json_atomic(path: Path, data: Any) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(_jsonable(data), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     os.replace(tmp, path)
+
+
+class Record(Protocol):
+    """What a run writes its record through (RunRecord on disk; a sweep keeps less)."""
+
+    def event(self, kind: str, **data: Any) -> None: ...
+    def start_trajectory(self, trial: int, columns: list[str]) -> None: ...
+    def row(self, values: list[Any]) -> None: ...
+    def end_trajectory(self) -> None: ...
+    def summary(self, data: dict) -> None: ...
+    def close(self) -> None: ...
 
 
 class RunRecord:

@@ -3,12 +3,19 @@
 θ_i(τ+1) = clamp(θ_i(τ) + s_i(τ) η_i(τ)), with η_i multiplied by γ_i on a flip. The law runs
 in a coordinate ``y = forward(θ)``: the identity for the additive updater, ``log`` for the
 multiplicative one (so θ_i ← η_i^{s_i} θ_i and the convergence theory carries over).
+
+The law is written once, as a :class:`SignStepLaw`: the updater classes apply it to one θ, the
+sweep's vectorised engine to many at once (:meth:`SignStepLaw.batch`), with the same float
+operations, so both give the same bits.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Literal, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Callable, ClassVar, Literal, Mapping, Sequence
+
+import numpy as np
 
 from pydantic import Field
 
@@ -38,21 +45,78 @@ class SignStepParams(Params):
     )
 
 
+
+def _same(value):
+    return value
+
+
+def _scale(eta, gamma):
+    return gamma * eta
+
+
+def _elementwise(fn: Callable, nin: int) -> Callable:
+    """``fn`` (a float function from ``math``) over float arrays, element by element: numpy's
+    own log and exp may differ from libm's in the last bit."""
+    ufunc = np.frompyfunc(fn, nin, 1)
+    return lambda *arrays: ufunc(*arrays).astype(float)
+
+
+@dataclass(frozen=True)
+class SignStepLaw:
+    """θ_i ← clamp(inverse(forward(θ_i) + s_i step_size(η_i))), η_i ← decayed(η_i, γ_i) on a flip.
+
+    ``log``: the coordinate is log θ (the theory's bounds then hold for log θ). ``on_arrays``:
+    the four functions give floats' bits on float arrays too (else they are applied element by
+    element)."""
+
+    forward: Callable[[float], float]
+    inverse: Callable[[float], float]
+    step_size: Callable[[float], float]
+    decayed: Callable[[float, float], float]
+    log: bool = False
+    on_arrays: bool = True
+
+    def one(self, theta: float, eta: float, last: int, s: int, gamma: float, spec: ParameterSpec,
+            previous: bool) -> tuple[float, float, int]:
+        """One parameter's (θ, η, last sign) after marker ``s``."""
+        if s * last == -1:
+            eta = self.decayed(eta, gamma)
+        if s != 0:
+            theta = spec.clamp(self.inverse(self.forward(theta) + s * self.step_size(eta)))
+        if s != 0 or previous:
+            last = s
+        return theta, eta, last
+
+    def batch(self, theta: np.ndarray, eta: np.ndarray, last: np.ndarray, s: np.ndarray,
+              gamma: np.ndarray, lower: np.ndarray, upper: np.ndarray, previous: bool):
+        """:meth:`one` for arrays (N, q): new (θ, η, last sign) and where a flip decayed η."""
+        forward, inverse, step_size, decayed = (
+            (self.forward, self.inverse, self.step_size, self.decayed) if self.on_arrays
+            else (_elementwise(self.forward, 1), _elementwise(self.inverse, 1),
+                  _elementwise(self.step_size, 1), _elementwise(self.decayed, 2))
+        )
+        flip = s * last == -1
+        eta = eta.copy()
+        if flip.any():
+            eta[flip] = decayed(eta[flip], gamma[flip])
+        moved = s != 0
+        theta = theta.copy()
+        y = forward(theta[moved]) + s[moved] * step_size(eta[moved])
+        theta[moved] = np.minimum(np.maximum(inverse(y), lower[moved]), upper[moved])
+        last = s.copy() if previous else np.where(moved, s, last)
+        return theta, eta, last, flip
+
+
+ADDITIVE_LAW = SignStepLaw(_same, _same, _same, _scale)
+LOG_LAW = SignStepLaw(math.log, math.exp, math.log, pow, log=True, on_arrays=False)
+
+
 class SignStepUpdater(ParameterUpdater):
-    """Base of updaters that follow the sign-step law in some coordinate."""
+    """Base of updaters that follow the sign-step law in some coordinate: ``law`` declares it,
+    and the sweep's vectorised engine runs the same law for many users at once. A subclass that
+    changes ``update`` sets ``law = None`` (it is then run one by one)."""
 
-    def forward(self, theta: float) -> float:
-        return theta
-
-    def inverse(self, y: float) -> float:
-        return y
-
-    def step_size(self, eta: float) -> float:
-        """The step in the law's coordinate for a step η given in the user's terms."""
-        return eta
-
-    def decayed(self, eta: float, gamma: float) -> float:
-        return gamma * eta
+    law: ClassVar[SignStepLaw | None] = ADDITIVE_LAW
 
     def check_spec(self, spec: ParameterSpec) -> None:
         """Raise ComponentError if this updater cannot move ``spec`` (e.g. log of a bound ≤ 0)."""
@@ -92,31 +156,13 @@ class SignStepUpdater(ParameterUpdater):
         if unknown:
             raise ValueError(f"marker names unknown parameter(s): {', '.join(unknown)}")
         theta, eta, last = dict(state.theta), dict(state.eta), dict(state.last_sign)
+        law, previous = self.law, self.params.flip_rule == "previous"
         for name, spec in self.specs.items():
             s = int(marker.get(name, 0))
             if s not in (-1, 0, 1):
                 raise ValueError(f"marker for {name!r} must be -1, 0 or +1, got {s}")
-            if s * last[name] == -1:
-                eta[name] = self.decayed(eta[name], self.gamma[name])
-            if s != 0:
-                y = self.forward(theta[name]) + s * self.step_size(eta[name])
-                theta[name] = spec.clamp(self.inverse(y))
-            if s != 0 or self.params.flip_rule == "previous":
-                last[name] = s
+            theta[name], eta[name], last[name] = law.one(
+                theta[name], eta[name], last[name], s, self.gamma[name], spec, previous
+            )
         return UpdaterState(theta=theta, eta=eta, last_sign=last)
 
-
-class LogStepMixin:
-    """Run the law on log θ: θ stays positive and a step η is a factor."""
-
-    def forward(self, theta: float) -> float:
-        return math.log(theta)
-
-    def inverse(self, y: float) -> float:
-        return math.exp(y)
-
-    def step_size(self, eta: float) -> float:
-        return math.log(eta)
-
-    def decayed(self, eta: float, gamma: float) -> float:
-        return eta**gamma

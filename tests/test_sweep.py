@@ -274,9 +274,9 @@ def test_the_cli_runs_a_sweep_and_summarises_it(tmp_path, chatmpc):
 
 def test_the_bundled_sweeps_expand():
     theory = load_sweep(CONFIGS / "sweeps" / "theory.yaml")
-    blocks = {r.inputs["block"] for r in theory.runs}
+    blocks = {r.inputs.block for r in theory.runs}
     assert blocks == {"theorem1", "theorem2", "erratum6", "language", "navigation", "noisy"}
     assert len(theory.runs) == 131_000
-    assert {theory.engines[r.key] for r in theory.runs if r.inputs["block"] != "language"} == {"vectorised"}
+    assert {theory.engines[r.key] for r in theory.runs if r.inputs.block != "language"} == {"vectorised"}
     loop = load_sweep(CONFIGS / "sweeps" / "closed_loop.yaml")
-    assert {r.inputs["kind"] for r in loop.runs} == {"closed_loop"} and len(loop.runs) == 28
+    assert {r.inputs.kind for r in loop.runs} == {"closed_loop"} and len(loop.runs) == 28

@@ -350,6 +350,16 @@ class _DirectClarabel:
             self.cones.append(clarabel.NonnegativeConeT(dims.nonneg))
         self.settings = _clarabel_settings(qp.solver_options)
         self.solver = None
+        self._primed: tuple[np.ndarray, np.ndarray] | None = None
+
+    def prime(self) -> None:
+        """A new solver created from the current data (its scaling then comes from them)."""
+        import clarabel
+
+        P_values, q, A_values, b = self._data()
+        P, A = self._matrices(P_values, A_values)
+        self.solver = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings)
+        self._primed = (A_values, b)
 
     @staticmethod
     def _columns(program, variable) -> slice:
@@ -433,9 +443,14 @@ class _DirectClarabel:
 
         fresh = self.solver is None or not self.solver.is_data_update_allowed()
         P_values, q, A_values, b = self._data(objective=fresh or self.objective_varies)
+        primed, self._primed = self._primed, None
         if fresh:
             P, A = self._matrices(P_values, A_values)
             self.solver = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings)
+        elif primed is not None and not self.objective_varies and all(
+            np.array_equal(old, new) for old, new in zip(primed, (A_values, b))
+        ):
+            pass  # the solver was just created from exactly these data
         elif self.objective_varies:
             self.solver.update(P=P_values, q=q, A=A_values, b=b)
         else:
@@ -550,8 +565,16 @@ class CbfMpc(Controller):
             self._qp.set_theta(self._theta)
 
     def reset(self, x0) -> None:
-        self._ensure_built()
+        qp = self._ensure_built()
         self._forget_plan()
+        if qp.direct is not None:
+            # Clarabel keeps the scaling of the problem it was created with: create it afresh
+            # from the same problem (x0, θ0, no plan) every episode, so an episode's numbers never
+            # depend on what was solved before it.
+            qp.set_theta(np.array([s.initial for s in self._specs], dtype=float))
+            qp.load(np.asarray(x0, dtype=float), None)
+            qp.direct.prime()
+            qp.set_theta(self._theta)
 
     def act(self, x) -> Action:
         start = time.perf_counter()

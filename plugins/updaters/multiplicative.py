@@ -6,7 +6,7 @@ from pydantic import Field, field_validator
 
 from chatmpc_core import hookimpl
 from chatmpc_core.errors import ComponentError
-from chatmpc_core.updating import LogStepMixin, PerParameter, SignStepParams, SignStepUpdater
+from chatmpc_core.updating import LOG_LAW, PerParameter, SignStepParams, SignStepUpdater
 
 
 class MultiplicativeParams(SignStepParams):
@@ -21,8 +21,9 @@ class MultiplicativeParams(SignStepParams):
         return value
 
 
-class MultiplicativeUpdater(LogStepMixin, SignStepUpdater):
+class MultiplicativeUpdater(SignStepUpdater):
     Params = MultiplicativeParams
+    law = LOG_LAW  # θ_i ← η_i^{s_i} θ_i: the additive law on log θ
 
     def check_spec(self, spec) -> None:
         if spec.lower <= 0:

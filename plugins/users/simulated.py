@@ -13,18 +13,17 @@ The θ users speak between trials about the θ they were last told (:meth:`set_t
 from __future__ import annotations
 
 import math
-from typing import ClassVar
-
 from pydantic import Field, model_validator
 
-from chatmpc_core import Observation, Params, User, hookimpl
+from chatmpc_core import Observation, Params, hookimpl
 from chatmpc_core.errors import ComponentError
+from chatmpc_core.interfaces import BatchRule, BatchUser, SimulatedUser
 from chatmpc_core.simulated import CHOOSE_HELP, Choose, Speaker, SpeakerParams, per_parameter
 
 PerParameter = float | dict[str, float]
 
 
-class _SimulatedUser(User):
+class _SimulatedUser(SimulatedUser):
     """Shared bookkeeping: what was meant and said this round (``meant``, ``utterances``), how
     many prompts so far, and every sentence with the one-hot marker it means (``log``)."""
 
@@ -62,9 +61,13 @@ class ToleranceParams(TheoryUserParams):
         return self
 
 
-class _ThetaUser(_SimulatedUser):
-    batch_rule: ClassVar[str]
-    """Which rule of the sweep's vectorised engine reproduces this user exactly."""
+class _ThetaUser(_SimulatedUser, BatchUser):
+    assumption: int
+    """Which of the paper's assumptions this user satisfies (1 or 2)."""
+
+    @classmethod
+    def batch_rule(cls, params: TheoryUserParams) -> BatchRule:
+        return BatchRule(cls.assumption, params.choose, params.p_missing, params.p_wrong)
 
     def __init__(self, params: TheoryUserParams, context) -> None:
         super().__init__(params, context)
@@ -112,7 +115,7 @@ class GradientOracleUser(_ThetaUser):
     """s = -sgn(∇J_h(θ)) with J_h = |θ - θ*|²: always says which way θ* lies."""
 
     Params = GradientOracleParams
-    batch_rule = "gradient_oracle"
+    assumption = 1
 
     def wants(self) -> list[int]:
         return [-1 if e > 0 else (1 if e < 0 else 0) for e in self.errors()]
@@ -122,7 +125,7 @@ class ToleranceUser(_ThetaUser):
     """Corrects only the parameters outside their tolerance; silent once all are inside."""
 
     Params = ToleranceParams
-    batch_rule = "tolerance"
+    assumption = 2
 
     def __init__(self, params: ToleranceParams, context) -> None:
         super().__init__(params, context)
