@@ -12,7 +12,7 @@ import zlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Literal, Mapping, Sequence
+from typing import Any, ClassVar, Literal, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -257,24 +257,33 @@ class User(Component, ABC):
 
 
 # --- capabilities of simulated users (what a sweep may ask of them) ----------------------------
+#
+# Protocols: a user has the capability when it has these members; nothing needs to inherit them.
 
 
-class SimulatedUser(User):
-    """A user that knows the marker each of its sentences means, and when it is satisfied.
+@runtime_checkable
+class ThetaUser(Protocol):
+    """a user that knows the θ it wants (``set_theta(θ)``, ``satisfied()``)
 
-    Sweeps run such users without a plant (``updater_only``) and count what the extractor
-    misunderstood. Implementations keep, after each ``before_trial``: ``meant``, the marker meant
-    this round (None: silent); ``utterances``, its sentences with the one-hot marker each means;
-    ``log``, every utterance so far; ``prompts``, the rounds it spoke in so far."""
+    Such a user can be run without a plant: told θ, it says what it wants changed."""
+
+    def set_theta(self, theta: Theta) -> None: ...
+
+    def satisfied(self) -> bool: ...
+
+
+@runtime_checkable
+class ExplainingUser(Protocol):
+    """a user that says which marker it means (``meant``, ``utterances``, ``log``, ``prompts``)
+
+    ``meant``: the marker of its last round (None when silent); ``utterances``: that round's
+    (sentence, one-hot marker) pairs; ``log``: every such pair so far; ``prompts``: the rounds
+    it spoke in so far."""
 
     meant: dict[str, int] | None
     utterances: list[tuple[str, dict[str, int]]]
     log: list[tuple[str, dict[str, int]]]
     prompts: int
-
-    @abstractmethod
-    def satisfied(self) -> bool:
-        """Whether the θ it was last told (or the trial it last saw) is acceptable."""
 
 
 @dataclass(frozen=True)
@@ -292,14 +301,16 @@ class BatchRule:
     p_wrong: float
 
 
-class BatchUser(SimulatedUser):
-    """A simulated user that holds θ* (and ε) and decides from θ alone, by a declared rule."""
+@runtime_checkable
+class VectorisableUser(ThetaUser, ExplainingUser, Protocol):
+    """a simulated user that can be vectorised (``batch_rule(params)``: the rule it follows)
+
+    It holds θ* (and ε) and decides from θ alone; the sweep's vectorised engine runs many such
+    users at once by the rule. A subclass that changes what is said overrides ``batch_rule``
+    (None: run it one by one)."""
 
     @classmethod
-    @abstractmethod
-    def batch_rule(cls, params: Params) -> BatchRule | None:
-        """The rule this class follows with ``params`` (None: run it one by one). A subclass
-        that changes what the user says must override it."""
+    def batch_rule(cls, params: Params) -> BatchRule | None: ...
 
 
 # --- build context -------------------------------------------------------------------------------

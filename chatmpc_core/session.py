@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from chatmpc_core.experiment import Experiment
-from chatmpc_core.record import RunRecord
+from chatmpc_core.record import Record, RunRecord
 from chatmpc_core.runtime import RunControl, Runner, RunListener
 
 
@@ -51,8 +51,9 @@ def sigterm_as_interrupt() -> Iterator[None]:
 
 def run_session(
     experiment: Experiment,
-    out_dir: str | Path,
+    out_dir: str | Path | None,
     *,
+    record: Record | None = None,
     control: RunControl | None = None,
     listener: RunListener | None = None,
     progress: Callable[[int, int, int], None] | None = None,
@@ -62,7 +63,14 @@ def run_session(
 
     Figures are drawn when both ``figures`` and the config's ``output.figures`` are true (also
     after an interruption, for the trials so far). ``listener.on_run_end`` gets the final
-    summary once the record is complete."""
+    summary once the record is complete.
+
+    ``record`` (with ``out_dir`` None): run into that record instead of a folder, without
+    figures; a sweep keeps only what its rows need."""
+    if record is not None:
+        if out_dir is not None:
+            raise ValueError("give out_dir or record, not both")
+        return Runner(experiment, record, control=control, listener=listener, progress=progress).run()
     out = Path(out_dir)
     with sigterm_as_interrupt():
         record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment))

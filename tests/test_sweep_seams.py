@@ -17,9 +17,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import CONFIGS, ROOT, write
-from chatmpc_core import Context, ParameterSpec
+from chatmpc_core import Context, Environment, Obstacle, ParameterSpec
 from chatmpc_core.errors import ConfigError
-from chatmpc_core.interfaces import BatchRule, BatchUser, SimulatedUser
+from chatmpc_core.interfaces import BatchRule, ThetaUser, VectorisableUser
 from chatmpc_core.sweep import LoopRow, RunInputs, UpdaterRow, load_sweep, run_task, tasks_for
 from chatmpc_core.updating import ADDITIVE_LAW, LOG_LAW
 from chatmpc_plugins.updaters.additive import AdditiveUpdater
@@ -68,8 +68,13 @@ def test_users_declare_their_capabilities():
     params = ToleranceUser.Params(theta_star=1.0, epsilon=0.1, choose="cycle", p_wrong=0.2)
     assert ToleranceUser.batch_rule(params) == BatchRule(2, "cycle", 0.0, 0.2)
     assert GradientOracleUser.batch_rule(GradientOracleUser.Params(theta_star=1.0)).assumption == 1
-    assert issubclass(ToleranceUser, BatchUser) and issubclass(DistancePreferenceUser, SimulatedUser)
-    assert not issubclass(DistancePreferenceUser, BatchUser)
+    context = Context(parameters=(ParameterSpec("vase", 0.4), ParameterSpec("toy", 0.4)))
+    assert isinstance(ToleranceUser(params, context), VectorisableUser)
+    assert issubclass(DistancePreferenceUser, ThetaUser)
+    env = Context(environment=Environment(obstacles=(Obstacle("vase", (0.0, 0.0), 0.3),)),
+                  parameters=(ParameterSpec("vase", 0.4),))
+    watcher = DistancePreferenceUser(DistancePreferenceUser.Params(preferences={"vase": {"at_least": 1.0}}), env)
+    assert not isinstance(watcher, VectorisableUser)
 
 
 def test_the_core_sweep_names_no_plugin_and_probes_no_component():

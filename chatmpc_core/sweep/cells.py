@@ -15,7 +15,7 @@ from pydantic import ValidationError
 
 from chatmpc_core.config import RawConfig
 from chatmpc_core.errors import ComponentError, ConfigError
-from chatmpc_core.interfaces import Context, ParameterSpec, SimulatedUser
+from chatmpc_core.interfaces import Context, ExplainingUser, ParameterSpec, ThetaUser
 from chatmpc_core.sweep.components import construct, finite, updater_params, user_params, vectorisable
 from chatmpc_core.sweep.plan import Locator, canonical, digest, set_dotted, short
 from chatmpc_core.sweep.runs import Run, RunInputs
@@ -68,10 +68,10 @@ class Expander:
         updater_entry = self.entry("updater", updater_block["type"], loc)
         updater_fields = set(updater_entry.cls.Params.model_fields)
         if cell.kind == "updater_only":
-            if not issubclass(user_entry.cls, SimulatedUser):
+            if not issubclass(user_entry.cls, ThetaUser):
                 raise ConfigError(loc.problem(("user", "type"), (
-                    f"user {cell.user.type!r} cannot be run without a plant (it is no simulated "
-                    "user: it has no satisfied); use kind: closed_loop")))
+                    f"user {cell.user.type!r} cannot be run without a plant (it is no ThetaUser: "
+                    "it has no satisfied); use kind: closed_loop")))
         values: dict[str, np.ndarray | None] = {}
         given = dict(cell)
         for name in NUMERIC:
@@ -239,7 +239,7 @@ class Expander:
     def engine(self, cell: Block, user, user_entry, updater_entry, extractor, loc: Locator) -> str:
         if cell.kind == "closed_loop":
             return "closed_loop"
-        if extractor == "perfect" and not isinstance(user, SimulatedUser):
+        if extractor == "perfect" and not isinstance(user, ExplainingUser):
             raise ConfigError(loc.problem(("extractor",), (
                 f"a perfect extractor needs the marker the user means; user {cell.user.type!r} "
                 "does not say it: give an extractor block")))

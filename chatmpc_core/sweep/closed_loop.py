@@ -3,7 +3,8 @@ simulated user who watches it, until the user is satisfied or ``max_trials``.
 
 A worker builds each experiment once (its controller compiled once) and every run assembles its
 own experiment from those parts and its own user, updater and interpreter. The run goes through
-the runtime like any other, into a record that keeps only what a row needs.
+:func:`chatmpc_core.session.run_session` like any other, into a record that keeps only what a
+row needs.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from chatmpc_core.interfaces import BatchUser, SimulatedUser
+from chatmpc_core.interfaces import ExplainingUser, ThetaUser, VectorisableUser
 from chatmpc_core.sweep.components import CACHE, build_user_and_updater
 from chatmpc_core.sweep.rows import bound_values, law_of, theorem2_bounds
 from chatmpc_core.sweep.runs import LoopRow, Run, TrialOutcome
@@ -48,16 +49,10 @@ def base_experiment(path: Path, overrides: list[str], max_trials: int):
     return CACHE.experiments[key]
 
 
-def run_experiment(experiment, record) -> dict:
-    """Run an experiment into a record; returns its summary."""
-    from chatmpc_core.runtime import Runner
-
-    return Runner(experiment, record).run()
-
-
 def run_closed_loop(run: Run, base_dir: Path) -> LoopRow:
     from chatmpc_core.experiment import Experiment
     from chatmpc_core.interpreter import Interpreter
+    from chatmpc_core.session import run_session
 
     inputs = run.inputs
     base = base_experiment((base_dir / inputs.experiment).resolve(), inputs.set, inputs.max_trials)
@@ -73,10 +68,10 @@ def run_closed_loop(run: Run, base_dir: Path) -> LoopRow:
     experiment = Experiment(base.config, base.raw, base.registry, context, base.plant, base.controller,
                             extractor, updater, user, interpreter)
     record = InterpretationsRecord()
-    trials = run_experiment(experiment, record)["trials"]
+    trials = run_session(experiment, None, record=record)["trials"]
     sentences = sum(len(t["prompts"]) + len(t["prompts_during"]) for t in trials)
     names = [s.name for s in specs]
-    simulated = isinstance(user, SimulatedUser)
+    simulated = isinstance(user, ExplainingUser)
     misunderstood = 0
     if simulated:
         meant = [m for _, m in user.log]
@@ -89,7 +84,7 @@ def run_closed_loop(run: Run, base_dir: Path) -> LoopRow:
         prompts=int(user.prompts if simulated else sentences),
         sentences=sentences,
         trials=len(trials),
-        converged=user.satisfied() if simulated else None,
+        converged=user.satisfied() if isinstance(user, ThetaUser) else None,
         theta_final=dict(interpreter.theta),
         misunderstood=int(misunderstood),
         collided=any(t["collided"] for t in trials),
@@ -98,7 +93,7 @@ def run_closed_loop(run: Run, base_dir: Path) -> LoopRow:
             for t in trials
         ],
     )
-    rule = user.batch_rule(user.params) if isinstance(user, BatchUser) else None
+    rule = user.batch_rule(user.params) if isinstance(user, VectorisableUser) else None
     if rule is not None and rule.assumption == 2:  # it decides from θ alone: Theorem 2 holds
         law = law_of(CACHE.entry("updater", inputs.updater["type"]).cls)
         row.bounds = bound_values(theorem2_bounds([run], names, law, rule.choose), 0)

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 from pydantic import ValidationError
 
 from chatmpc_core.errors import ComponentError, ConfigError
-from chatmpc_core.interfaces import BatchUser, Context, ParameterSpec, User
+from chatmpc_core.interfaces import Context, ParameterSpec, User, VectorisableUser
 from chatmpc_core.updating import SignStepUpdater
 
 if TYPE_CHECKING:
@@ -69,7 +69,7 @@ def vectorisable(user: User, updater_cls: type) -> bool:
     """Whether the vectorised engine reproduces this user and updater exactly: the user declares
     a batch rule for its parameters, the updater a sign-step law."""
     return (
-        isinstance(user, BatchUser)
+        isinstance(user, VectorisableUser)
         and user.batch_rule(user.params) is not None
         and isinstance(updater_cls, type) and issubclass(updater_cls, SignStepUpdater)
         and updater_cls.law is not None

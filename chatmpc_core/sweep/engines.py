@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from chatmpc_core.interfaces import BatchUser, Context, ParameterSpec
+from chatmpc_core.interfaces import Context, ParameterSpec, VectorisableUser
 from chatmpc_core.simulated import BEHAVIOUR_SALT, batch_marker, has_randomness, uniforms
 from chatmpc_core.sweep.components import CACHE, bounds_of, build_user_and_updater, construct, specs_of, updater_params, user_params
 from chatmpc_core.sweep.rows import arrays, law_of, theory_rows
@@ -114,7 +114,7 @@ def run_plugins(runs: list[Run], base_dir: Path) -> list[UpdaterRow]:
         specs = specs_of(inputs)
         context = Context(seed=inputs.seed, base_dirs=(base_dir,), parameters=specs)
         user, updater = build_user_and_updater(inputs, context)
-        rule = user.batch_rule(user.params) if isinstance(user, BatchUser) else None
+        rule = user.batch_rule(user.params) if isinstance(user, VectorisableUser) else None
         if j == 0 and rule is not None and rule.assumption == 1:
             path = np.full((n, rounds_max + 1, q), np.nan)
         extractor = None if inputs.extractor == "perfect" else CACHE.extractor(inputs.extractor, specs, base_dir)

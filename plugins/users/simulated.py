@@ -15,16 +15,16 @@ from __future__ import annotations
 import math
 from pydantic import Field, model_validator
 
-from chatmpc_core import Observation, Params, hookimpl
+from chatmpc_core import Observation, Params, User, hookimpl
 from chatmpc_core.errors import ComponentError
-from chatmpc_core.interfaces import BatchRule, BatchUser, SimulatedUser
+from chatmpc_core.interfaces import BatchRule
 from chatmpc_core.simulated import CHOOSE_HELP, Choose, Speaker, SpeakerParams, per_parameter
 
 PerParameter = float | dict[str, float]
 
 
-class _SimulatedUser(SimulatedUser):
-    """Shared bookkeeping: what was meant and said this round (``meant``, ``utterances``), how
+class _SimulatedUser(User):
+    """An ExplainingUser and ThetaUser (chatmpc_core.interfaces). Shared bookkeeping: what was meant and said this round (``meant``, ``utterances``), how
     many prompts so far, and every sentence with the one-hot marker it means (``log``)."""
 
     def _reset_round(self) -> None:
@@ -61,12 +61,13 @@ class ToleranceParams(TheoryUserParams):
         return self
 
 
-class _ThetaUser(_SimulatedUser, BatchUser):
+class _ThetaUser(_SimulatedUser):
     assumption: int
     """Which of the paper's assumptions this user satisfies (1 or 2)."""
 
     @classmethod
     def batch_rule(cls, params: TheoryUserParams) -> BatchRule:
+        """A VectorisableUser (chatmpc_core.interfaces): the rule the sweep's engine runs."""
         return BatchRule(cls.assumption, params.choose, params.p_missing, params.p_wrong)
 
     def __init__(self, params: TheoryUserParams, context) -> None:
