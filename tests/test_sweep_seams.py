@@ -173,3 +173,26 @@ def test_workers_end_when_the_sweep_is_killed(tmp_path):
     while time.time() < deadline and any(_alive(p) for p in workers):
         time.sleep(0.1)
     assert not [p for p in workers if _alive(p)]
+
+
+def test_an_episode_of_cbf_mpc_does_not_depend_on_what_ran_before():
+    from chatmpc_core.experiment import load_experiment
+
+    def episode(exp, theta, steps=25):
+        x = exp.plant.reset()
+        exp.controller.reset(x)
+        exp.controller.set_theta(theta, x)
+        out = []
+        for _ in range(steps):
+            action = exp.controller.act(x)
+            out.append(action.u.tolist())
+            x = exp.plant.step(action.u)
+        return out
+
+    used = load_experiment(CONFIGS / "navigation_env_a.yaml")
+    assert used.controller.backend == "clarabel"
+    names = list(used.interpreter.theta)
+    episode(used, dict.fromkeys(names, 0.9))  # another θ first: the solver has seen other problems
+    theta = dict(zip(names, (0.07, 0.3)))
+    fresh = load_experiment(CONFIGS / "navigation_env_a.yaml")
+    assert episode(used, theta) == episode(fresh, theta)
