@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from operator import attrgetter
+
 import numpy as np
 
 from chatmpc_core import theory
@@ -16,7 +18,9 @@ def law_of(updater_cls) -> SignStepLaw | None:
 
 
 def arrays(runs: list[Run], field: str, names: list[str]) -> np.ndarray:
-    return np.array([[run.inputs.numbers()[field][n] for n in names] for run in runs], dtype=float)
+    """One of the runs' numeric inputs (``theta0``, ...) as an array (runs, parameters)."""
+    value = attrgetter(field)
+    return np.array([[value(run.inputs)[n] for n in names] for run in runs], dtype=float)
 
 
 def coordinate(law: SignStepLaw | None):
