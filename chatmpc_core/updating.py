@@ -89,21 +89,20 @@ class SignStepLaw:
 
     def batch(self, theta: np.ndarray, eta: np.ndarray, last: np.ndarray, s: np.ndarray,
               gamma: np.ndarray, lower: np.ndarray, upper: np.ndarray, previous: bool):
-        """:meth:`one` for arrays (N, q): new (θ, η, last sign) and where a flip decayed η."""
+        """:meth:`one` for arrays (N, q): new (θ, η, last sign) and where a flip decayed η.
+        ``theta`` and ``eta`` are updated in place (and returned)."""
         forward, inverse, step_size, decayed = (
             (self.forward, self.inverse, self.step_size, self.decayed) if self.on_arrays
             else (_elementwise(self.forward, 1), _elementwise(self.inverse, 1),
                   _elementwise(self.step_size, 1), _elementwise(self.decayed, 2))
         )
         flip = s * last == -1
-        eta = eta.copy()
         if flip.any():
             eta[flip] = decayed(eta[flip], gamma[flip])
         moved = s != 0
-        theta = theta.copy()
         y = forward(theta[moved]) + s[moved] * step_size(eta[moved])
         theta[moved] = np.minimum(np.maximum(inverse(y), lower[moved]), upper[moved])
-        last = s.copy() if previous else np.where(moved, s, last)
+        last = s if previous else np.where(moved, s, last)
         return theta, eta, last, flip
 
 

@@ -36,9 +36,9 @@ def run_vectorised(runs: list[Run]) -> list[UpdaterRow]:
     eps = arrays(runs, "epsilon", names)
     eta = arrays(runs, "eta0", names)
     gamma = arrays(runs, "gamma", names)
-    bounds = [bounds_of(run.inputs) for run in runs]
-    lo = np.array([b[0] for b in bounds])
-    hi = np.array([b[1] for b in bounds])
+    # A task's runs are of one grid cell: they share θ's bounds.
+    low, high = bounds_of(first)
+    lo, hi = np.tile(low, (n, 1)), np.tile(high, (n, 1))
     p_missing = np.full(n, rule.p_missing)
     p_wrong = np.full(n, rule.p_wrong)
     noisy = has_randomness(rule.choose, rule.p_missing, rule.p_wrong)
@@ -114,9 +114,10 @@ def run_plugins(runs: list[Run], base_dir: Path) -> list[UpdaterRow]:
         specs = specs_of(inputs)
         context = Context(seed=inputs.seed, base_dirs=(base_dir,), parameters=specs)
         user, updater = build_user_and_updater(inputs, context)
-        rule = user.batch_rule(user.params) if isinstance(user, VectorisableUser) else None
-        if j == 0 and rule is not None and rule.assumption == 1:
-            path = np.full((n, rounds_max + 1, q), np.nan)
+        if j == 0:  # a task's runs are of one grid cell: one user class, one rule
+            rule = user.batch_rule(user.params) if isinstance(user, VectorisableUser) else None
+            if rule is not None and rule.assumption == 1:
+                path = np.full((n, rounds_max + 1, q), np.nan)
         extractor = None if inputs.extractor == "perfect" else CACHE.extractor(inputs.extractor, specs, base_dir)
         interpreter = Interpreter(extractor, updater, specs) if extractor else None
         state = interpreter.state if interpreter else updater.initial(specs)
