@@ -14,7 +14,10 @@ _EXPORTS = {
     **{name: "chatmpc_core.llm" for name in ("LLMBackend", "LLMError", "LLMTimeout")},
     **{name: "chatmpc_core.errors" for name in ("ComponentError", "ConfigError", "PluginError", "Problem")},
     **{name: "chatmpc_core.intents" for name in ("IntentSpec", "load_intents", "understood")},
-    **{name: "chatmpc_core.updating" for name in ("LogStepMixin", "SignStepParams", "SignStepUpdater")},
+    **{
+        name: "chatmpc_core.updating"
+        for name in ("ADDITIVE_LAW", "LOG_LAW", "SignStepLaw", "SignStepParams", "SignStepUpdater")
+    },
     **{name: "chatmpc_core.builder" for name in ("ComponentBuilder",)},
     **{
         name: "chatmpc_core.interfaces"
@@ -43,6 +46,7 @@ _EXPORTS = {
             "UpdaterState",
             "User",
             "VectorisableUser",
+            "BatchRule",
         )
     },
 }

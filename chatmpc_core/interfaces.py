@@ -12,7 +12,7 @@ import zlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Mapping, Protocol, Sequence, runtime_checkable
+from typing import Any, ClassVar, Literal, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -324,6 +324,11 @@ class KinematicModelPlant(Protocol):
     def kinematic_model(self) -> Any: ...
 
 
+# --- capabilities of simulated users (what a sweep may ask of them) ----------------------------
+#
+# Protocols: a user has the capability when it has these members; nothing needs to inherit them.
+
+
 @runtime_checkable
 class ThetaUser(Protocol):
     """a user that knows the θ it wants (``set_theta(θ)``, ``satisfied()``)
@@ -337,24 +342,43 @@ class ThetaUser(Protocol):
 
 @runtime_checkable
 class ExplainingUser(Protocol):
-    """a user that says which marker it means (``meant``, ``utterances``, ``log``)
+    """a user that says which marker it means (``meant``, ``utterances``, ``log``, ``prompts``)
 
     ``meant``: the marker of its last round (None when silent); ``utterances``: that round's
-    (sentence, one-hot marker) pairs; ``log``: every such pair so far."""
+    (sentence, one-hot marker) pairs; ``log``: every such pair so far; ``prompts``: the rounds
+    it spoke in so far."""
 
     meant: dict[str, int] | None
     utterances: list[tuple[str, dict[str, int]]]
     log: list[tuple[str, dict[str, int]]]
+    prompts: int
+
+
+@dataclass(frozen=True)
+class BatchRule:
+    """What a θ user wants, said so that many of them can be simulated at once.
+
+    ``assumption`` is the paper's: 1, it asks for -sgn(θ_i - θ*_i) on every parameter every
+    round (the gradient oracle of Theorem 1); 2, it is silent about θ_i inside
+    [θ*_i - ε_i, θ*_i + ε_i] (Theorem 2). It speaks as :func:`chatmpc_core.simulated.batch_marker`
+    says, with ``choose``, ``p_missing`` and ``p_wrong``."""
+
+    assumption: Literal[1, 2]
+    choose: str
+    p_missing: float
+    p_wrong: float
 
 
 @runtime_checkable
 class VectorisableUser(ThetaUser, ExplainingUser, Protocol):
-    """a simulated user that can be vectorised (``batch_rule``: the engine rule that reproduces it)
+    """a simulated user that can be vectorised (``batch_rule(params)``: the rule it follows)
 
-    The sweep's vectorised engine runs many such users at once with the rule the class names
-    (declared on the class itself; a subclass that changes what is said must declare it again)."""
+    It holds θ* (and ε) and decides from θ alone; the sweep's vectorised engine runs many such
+    users at once by the rule. A subclass that changes what is said overrides ``batch_rule``
+    (None: run it one by one)."""
 
-    batch_rule: str
+    @classmethod
+    def batch_rule(cls, params: Params) -> BatchRule | None: ...
 
 
 def capability_text(protocol: type) -> str:

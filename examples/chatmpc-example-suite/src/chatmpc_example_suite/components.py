@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import time
 
@@ -15,7 +16,7 @@ from chatmpc_core import (
     Intent,
     IntentExtractor,
     LinearModelPlant,
-    LogStepMixin,
+    LOG_LAW,
     ParameterSpec,
     Params,
     Plant,
@@ -220,13 +221,20 @@ class FlooredFactorParams(SignStepParams):
         return value
 
 
-class FlooredFactorUpdater(LogStepMixin, SignStepUpdater):
+class FlooredFactorUpdater(SignStepUpdater):
     """The multiplicative sign-step law with a floor under the step: θ never stops moving."""
 
     Params = FlooredFactorParams
+    # The law depends on this updater's own min_factor, so it is set per instance; None on the
+    # class tells the sweep's vectorised engine to run this updater one by one.
+    law = None
 
-    def decayed(self, eta: float, gamma: float) -> float:
-        return max(super().decayed(eta, gamma), self.params.min_factor)
+    def __init__(self, params: FlooredFactorParams, context) -> None:
+        super().__init__(params, context)
+        floor = params.min_factor
+        # The sign-step law on log θ (θ ← η^s θ) with one rule changed: a flip decays η to η^γ,
+        # but never below the floor.
+        self.law = dataclasses.replace(LOG_LAW, decayed=lambda eta, gamma: max(eta**gamma, floor))
 
     def check_spec(self, spec: ParameterSpec) -> None:
         if spec.lower <= 0:
