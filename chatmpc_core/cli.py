@@ -174,9 +174,8 @@ def _execute(exp, out: Path, quiet: bool, record=None, control=None) -> dict:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from chatmpc_core.record import RunRecord
     from chatmpc_core.runtime import RunListener
-    from chatmpc_core.session import plugin_distributions, run_session
+    from chatmpc_core.session import run_session
 
     # soft_wrap: one line per trial even when stderr is not a terminal (rich wraps at 80 there)
     console = Console(stderr=True, soft_wrap=True)
