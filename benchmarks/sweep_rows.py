@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -43,12 +44,22 @@ def record_rows() -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         configs = Path(tmp) / "configs"
         shutil.copytree(ROOT / "configs", configs)
+        # The bundled sweeps read ../users and ../intents, outside their own folder: allowed as
+        # for the installed configs, which the copy stands in for.
+        from chatmpc_core.config import ALLOW_PATH_ENV
+
+        previous = os.environ.get(ALLOW_PATH_ENV)
+        os.environ[ALLOW_PATH_ENV] = os.pathsep.join(p for p in (previous, str(configs.resolve())) if p)
         for name, (draws, trials) in SHRINK.items():
             path = configs / "sweeps" / name
             data = _shrink(yaml.safe_load(path.read_text(encoding="utf-8")), draws, trials)
             path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
             outcome = run_sweep(path, Path(tmp) / "out" / name, plots=False)
             rows += [{"sweep": name, **json.loads(json.dumps(r))} for r in outcome.rows]
+        if previous is None:
+            os.environ.pop(ALLOW_PATH_ENV, None)
+        else:
+            os.environ[ALLOW_PATH_ENV] = previous
     return rows
 
 

@@ -199,8 +199,11 @@ def _execute(exp, out: Path, quiet: bool, record=None, control=None) -> dict:
                               control=control)
     console.print(f"record: {out}")
     if summary["errors"]:
+        first = summary["errors"][0]
         _err(f"error while running: {len(summary['errors'])} trial(s) ended with an error "
-             f"(first: trial {summary['errors'][0]['trial']}: {summary['errors'][0]['error']})")
+             f"(first: trial {first['trial']}: {first['error']})")
+        if first.get("traceback") and _debug():
+            _err(first["traceback"].rstrip())
         raise typer.Exit(EXIT_FAILURE)
     return summary
 

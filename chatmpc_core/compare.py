@@ -37,9 +37,10 @@ def _understood(p: RecordedPrompt) -> dict[str, Any]:
         return out
     for key in UNDERSTANDING:
         out[key] = i.get(key)
-    # Fields other versions add (e.g. a clarification question, several components).
+    # Fields other versions add (e.g. a clarification question, several components), where they
+    # say something: an empty one (no question asked) is the same as a record without the field.
     for key, value in i.items():
-        if key not in _NOT_UNDERSTANDING and key not in out and key != "error":
+        if key not in _NOT_UNDERSTANDING and key not in out and key != "error" and value not in (None, [], {}):
             out[key] = value
     if i.get("error"):
         out["error"] = i["error"]

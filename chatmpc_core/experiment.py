@@ -40,6 +40,21 @@ class Experiment:
     def environment(self) -> Environment:
         return self.context.environment
 
+    def _blocks(self) -> dict:
+        config = self.config
+        return {"plant": config.plant, "controller": config.controller, "extractor": config.extractor,
+                "updater": config.updater, "user": config.user}
+
+    def distributions(self) -> dict[str, str]:
+        """``kind:name`` → the distribution that registered it (``versions.json``, errors)."""
+        return {f"{kind}:{block.type}": self.registry.get(kind, block.type).distribution
+                for kind, block in self._blocks().items()}
+
+    def who(self, kind: str) -> str:
+        """How errors name this experiment's ``kind``: "plant 'bicycle' (from distribution 'chatmpc')"."""
+        name = self._blocks()[kind].type
+        return f"{kind} {name!r} (from distribution {self.registry.get(kind, name).distribution!r})"
+
 
 def environment_of(config: ExperimentConfig) -> Environment:
     env = config.environment

@@ -23,6 +23,7 @@ import math
 import queue
 import threading
 import time
+import traceback
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
@@ -301,7 +302,7 @@ class Runner:
         try:
             x_next = np.asarray(exp.plant.step(u), dtype=float)
         except Exception as exc:
-            return self._trial_error(t, k, f"the plant failed to step: {_describe(exc)}")
+            return self._trial_error(t, k, f"{exp.who('plant')} failed to step: {_describe(exc)}", exc)
         self.record.row(t.schema.row(k, k * exp.plant.dt, t.x, pos, u, t.theta,
                                      action.solve_time_ms, action.fallback))
         self._frame(t, k, u, action)
@@ -340,21 +341,27 @@ class Runner:
             t.faults = 0
             return action, u
         except Exception as exc:
-            error = _describe(exc)
+            error, fault = _describe(exc), exc
         t.faults += 1
         u = np.asarray(plant.safe_input(t.x), dtype=float).reshape(plant.input_dim)
         self._event("controller_fault", trial=t.stats.index, step=k, error=error, fallback="safe_input",
                     consecutive=t.faults)
         if t.faults >= MAX_CONTROLLER_FAULTS:
-            self._trial_error(t, k, f"the controller faulted {t.faults} steps in a row; last: {error}")
+            self._trial_error(t, k, f"{self.exp.who('controller')} faulted {t.faults} steps in a row; "
+                                    f"last: {error}", fault)
         elapsed = (time.perf_counter() - start) * 1e3
         return Action(u=u, solve_time_ms=elapsed, fallback="controller_fault", status=error), u
 
-    def _trial_error(self, t: _Trial, k: int, error: str) -> None:
+    def _trial_error(self, t: _Trial, k: int, error: str, exc: BaseException | None = None) -> None:
+        """End the trial with ``error``; the exception's traceback (where one raised) goes into
+        the record, for the plugin's authors (``CHATMPC_DEBUG=1`` prints it)."""
         t.ended_by = "error"
         t.stats.error = error
-        self.errors.append({"trial": t.stats.index, "step": k, "error": error})
-        self._event("error", trial=t.stats.index, step=k, error=error)
+        entry = {"trial": t.stats.index, "step": k, "error": error}
+        if exc is not None:
+            entry["traceback"] = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+        self.errors.append(entry)
+        self._event("error", **entry)
 
     def _end_trial(self, t: _Trial) -> str | None:
         trial = t.stats.index

@@ -26,10 +26,7 @@ from chatmpc_core.runtime import RunControl, Runner, RunListener
 
 def plugin_distributions(experiment: Experiment) -> dict[str, str]:
     """``kind:name`` → the distribution that registered it, for ``versions.json``."""
-    config, registry = experiment.config, experiment.registry
-    blocks = {"plant": config.plant, "controller": config.controller, "extractor": config.extractor,
-              "updater": config.updater, "user": config.user}
-    return {f"{kind}:{block.type}": registry.get(kind, block.type).distribution for kind, block in blocks.items()}
+    return experiment.distributions()
 
 
 @contextlib.contextmanager

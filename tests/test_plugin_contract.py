@@ -423,7 +423,7 @@ def test_describe_lists_fields_with_type_default_bounds_and_description(chatmpc_
     text = chatmpc_plugins.cli("describe", "cbf_mpc")
     assert text.exit_code == 0, text.stderr
     assert text.stdout.startswith("controller cbf_mpc (distribution chatmpc")
-    assert "  horizon: int; default 20; ≥ 1\n      Prediction horizon H in steps." in text.stdout
+    assert "  horizon: int; default 20; ≥ 1, ≤ 1000\n      Prediction horizon H in steps." in text.stdout
     assert "requires: plant: a plant with a linear model" in text.stdout
     data = json.loads(chatmpc_plugins.cli("describe", "updater/additive", "--json").stdout)
     assert data["kind"] == "updater" and data["name"] == "additive" and data["distribution"] == "chatmpc"
@@ -432,7 +432,7 @@ def test_describe_lists_fields_with_type_default_bounds_and_description(chatmpc_
     assert fields["gamma"]["default"] == 0.5 and "Decay" in fields["gamma"]["description"]
     horizon = {f["name"]: f for f in json.loads(chatmpc_plugins.cli("describe", "controller/cbf_mpc", "--json").stdout)["fields"]}["horizon"]
     assert horizon == {"name": "horizon", "type": "int", "required": False, "default": 20,
-                       "bounds": {"ge": 1}, "description": "Prediction horizon H in steps."}
+                       "bounds": {"ge": 1, "le": 1000}, "description": "Prediction horizon H in steps."}
     prompts = {f["name"]: f for f in json.loads(chatmpc_plugins.cli("describe", "scripted", "--json").stdout)["fields"]}
     assert "prompts" in prompts
     missing = chatmpc_plugins.cli("describe", "plant/hovercraft")

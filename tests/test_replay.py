@@ -179,15 +179,19 @@ def test_replay_with_another_extractor_shows_where_understanding_differed(chatmp
     sbert, regex = (e["prompts"] for e in two["records"])
     assert [p["text"] for p in sbert] == [p["text"] for p in regex] == [
         "I'm worried you'll knock the vase over.", "Don't be so timid around the toy."]
-    assert sbert[0]["intent"] == "away_from_vase" and sbert[0]["marker"] == {"vase": -1, "toy": 0}
-    assert regex[0]["intent"] is None and not regex[0]["understood"] and "did not understand" in regex[0]["reply"]
-    assert sbert[0]["same"] is False and regex[0]["same"] is False
+    # Both understand the worry about the vase; only sbert_knn understands "timid" about the toy.
+    assert sbert[0]["intent"] == regex[0]["intent"] == "away_from_vase"
+    assert sbert[0]["marker"] == regex[0]["marker"] == {"vase": -1, "toy": 0}
+    assert sbert[0]["same"] is True and regex[0]["same"] is True
+    assert sbert[1]["intent"] == "closer_to_toy" and sbert[1]["marker"] == {"vase": 0, "toy": 1}
+    assert regex[1]["intent"] is None and not regex[1]["understood"] and "did not understand" in regex[1]["reply"]
+    assert sbert[1]["same"] is False and regex[1]["same"] is False
     assert sbert[1]["step"] == regex[1]["step"] == 8
     assert regex[1]["source"] == "replay"
     # The text report marks the prompts understood differently.
     text = chatmpc("compare", recorded, out, "--no-figures")
     assert text.returncode == 0, text.stderr
-    assert "≠ “I'm worried you'll knock the vase over.” (before the trial)" in text.stdout
+    assert "≠ “Don't be so timid around the toy.”" in text.stdout
     assert "not understood: Sorry, I did not understand that" in text.stdout
     # The figures and the JSON are written in the chosen folder only.
     assert sorted(p.name for p in cmp_out.iterdir()) == ["compare.json", "theta.png", "trajectories.png"]
