@@ -56,6 +56,23 @@ def _to_status(raw: Any) -> str:
     return "solver_error"
 
 
+def barrier(qp, E, n: int, H: int):
+    """The linearised barrier along predicted positions ``E[:2]`` (goal-relative): the variable
+    h (n, H + 1) with h[:, 0] = h(x0) and h[:, i] the tangent bound at step i, the factor
+    (1 - θ) per obstacle and step, and the equalities that define h. ``qp`` holds the parameters
+    theta, gx, gy, bconst and h0 (``_Problem`` and the slack QP)."""
+    import cvxpy as cp
+
+    h = cp.Variable((n, H + 1), name="h")
+    spread = np.ones((n, 1))
+    keep = cp.reshape(1 - qp.theta, (n, 1), order="F") @ np.ones((1, H))
+    defined = [
+        h[:, 0] == qp.h0,
+        h[:, 1:] == cp.multiply(qp.gx, spread @ E[0:1, :]) + cp.multiply(qp.gy, spread @ E[1:2, :]) + qp.bconst,
+    ]
+    return h, keep, defined
+
+
 class _Problem:
     """The parametrised QP, built once; ``solve`` reads the current parameter values."""
 
@@ -89,17 +106,8 @@ class _Problem:
         self.bconst = cp.Parameter((n, H), name="bconst")
         self.h0 = cp.Parameter(n, name="h0")
         if n:
-            h = cp.Variable((n, H + 1), name="h")
-            spread = np.ones((n, 1))
-            keep = cp.reshape(1 - self.theta, (n, 1), order="F") @ np.ones((1, H))
-            constraints += [
-                h[:, 0] == self.h0,
-                h[:, 1:]
-                == cp.multiply(self.gx, spread @ E[0:1, :])
-                + cp.multiply(self.gy, spread @ E[1:2, :])
-                + self.bconst,
-                h[:, 1:] >= cp.multiply(keep, h[:, :-1]),
-            ]
+            h, keep, defined = barrier(self, E, n, H)
+            constraints += [*defined, h[:, 1:] >= cp.multiply(keep, h[:, :-1])]
 
         weights = np.full((nx, H), params.stage_state_weight)
         weights[:, -1] += params.terminal_weight

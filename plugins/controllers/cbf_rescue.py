@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from chatmpc_plugins.controllers.cbf_qp import _DEFAULT_SOLVER_OPTIONS, _SUCCESS
+from chatmpc_plugins.controllers.cbf_qp import _DEFAULT_SOLVER_OPTIONS, _SUCCESS, barrier
 
 if TYPE_CHECKING:
     from chatmpc_plugins.controllers.cbf_mpc import CbfMpcParams
@@ -67,15 +67,9 @@ class _Rescue:
         # pushing through an obstacle quickly over braking.
         self.entry = cp.Variable(n, nonneg=True, name="entry")
         decay = cp.Variable((n, H), nonneg=True, name="decay")
-        h = cp.Variable((n, H + 1), name="h")
-        spread = np.ones((n, 1))
-        keep = cp.reshape(1 - self.theta, (n, 1), order="F") @ np.ones((1, H))
+        h, keep, defined = barrier(self, self.z, n, H)
         constraints += [
-            h[:, 0] == self.h0,
-            h[:, 1:]
-            == cp.multiply(self.gx, spread @ self.z[0:1, :])
-            + cp.multiply(self.gy, spread @ self.z[1:2, :])
-            + self.bconst,
+            *defined,
             h[:, 1:] >= cp.multiply(keep, h[:, :-1]) - decay,
             h[:, 1:] >= -cp.reshape(self.entry, (n, 1), order="F") @ np.ones((1, H)),
         ]
