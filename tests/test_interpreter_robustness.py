@@ -120,13 +120,13 @@ def test_a_nan_confidence_is_not_passed_on():
 
 
 def test_nan_eta0_never_reaches_theta(chatmpc):
+    # The config refuses a non-finite step size before any prompt (the interpreter's own check,
+    # for updaters built in code, is exercised above).
     done = chatmpc("interpret", CONFIGS / "navigation_env_a_regex.yaml", "--set", "updater.eta0=.nan",
                    "Separate from the vase.", "--json")
-    assert done.returncode == 0, done.stderr
-    assert "NaN" not in done.stdout
-    row = json.loads(done.stdout)
-    assert row["theta"] == {"vase": 0.4, "toy": 0.4} and not row["understood"]
-    assert "update refused" in row["reply"]
+    assert done.returncode == 2, done.stderr
+    assert "updater.eta0" in done.stderr and "finite" in done.stderr
+    assert "NaN" not in done.stdout and "Traceback" not in done.stderr
 
 
 def test_a_marker_naming_an_unknown_parameter_ends_the_run_normally(chatmpc, tmp_path):
