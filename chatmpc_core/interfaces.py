@@ -12,7 +12,7 @@ import zlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import Any, ClassVar, Literal, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -293,6 +293,63 @@ class User(Component, ABC):
 
     def tell(self, reply: str) -> None:
         """The interpreter's answer to the user's last prompt."""
+
+
+# --- capabilities of simulated users (what a sweep may ask of them) ----------------------------
+#
+# Protocols: a user has the capability when it has these members; nothing needs to inherit them.
+
+
+@runtime_checkable
+class ThetaUser(Protocol):
+    """a user that knows the θ it wants (``set_theta(θ)``, ``satisfied()``)
+
+    Such a user can be run without a plant: told θ, it says what it wants changed."""
+
+    def set_theta(self, theta: Theta) -> None: ...
+
+    def satisfied(self) -> bool: ...
+
+
+@runtime_checkable
+class ExplainingUser(Protocol):
+    """a user that says which marker it means (``meant``, ``utterances``, ``log``, ``prompts``)
+
+    ``meant``: the marker of its last round (None when silent); ``utterances``: that round's
+    (sentence, one-hot marker) pairs; ``log``: every such pair so far; ``prompts``: the rounds
+    it spoke in so far."""
+
+    meant: dict[str, int] | None
+    utterances: list[tuple[str, dict[str, int]]]
+    log: list[tuple[str, dict[str, int]]]
+    prompts: int
+
+
+@dataclass(frozen=True)
+class BatchRule:
+    """What a θ user wants, said so that many of them can be simulated at once.
+
+    ``assumption`` is the paper's: 1, it asks for -sgn(θ_i - θ*_i) on every parameter every
+    round (the gradient oracle of Theorem 1); 2, it is silent about θ_i inside
+    [θ*_i - ε_i, θ*_i + ε_i] (Theorem 2). It speaks as :func:`chatmpc_core.simulated.batch_marker`
+    says, with ``choose``, ``p_missing`` and ``p_wrong``."""
+
+    assumption: Literal[1, 2]
+    choose: str
+    p_missing: float
+    p_wrong: float
+
+
+@runtime_checkable
+class VectorisableUser(ThetaUser, ExplainingUser, Protocol):
+    """a simulated user that can be vectorised (``batch_rule(params)``: the rule it follows)
+
+    It holds θ* (and ε) and decides from θ alone; the sweep's vectorised engine runs many such
+    users at once by the rule. A subclass that changes what is said overrides ``batch_rule``
+    (None: run it one by one)."""
+
+    @classmethod
+    def batch_rule(cls, params: Params) -> BatchRule | None: ...
 
 
 # --- build context -------------------------------------------------------------------------------

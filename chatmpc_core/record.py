@@ -20,7 +20,7 @@ import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Protocol
 
 import yaml
 
@@ -235,6 +235,17 @@ def write_json_atomic(path: Path, data: Any, folder: SafeFolder | None = None) -
         own.write_text_atomic(Path(path).name, text)
     finally:
         own.close()
+
+
+class Record(Protocol):
+    """What a run writes its record through (RunRecord on disk; a sweep keeps less)."""
+
+    def event(self, kind: str, **data: Any) -> None: ...
+    def start_trajectory(self, trial: int, columns: list[str]) -> None: ...
+    def row(self, values: list[Any]) -> None: ...
+    def end_trajectory(self) -> None: ...
+    def summary(self, data: dict) -> None: ...
+    def close(self) -> None: ...
 
 
 class RunRecord:
