@@ -26,9 +26,14 @@ class Params(BaseModel):
 
 
 class Component:
-    """Base of all components: holds the validated parameters."""
+    """Base of all components: holds the validated parameters.
+
+    ``requires`` maps the kind of another component of the experiment (``"plant"``, ...) to the
+    capability protocol it must satisfy (e.g. ``{"plant": LinearModelPlant}``); the builder checks
+    it before this component is constructed and names both components when it does not hold."""
 
     Params: ClassVar[type[Params]] = Params
+    requires: ClassVar[Mapping[str, type]] = {}
 
     def __init__(self, params: Params, context: "Context") -> None:
         self.params = params
@@ -295,9 +300,28 @@ class User(Component, ABC):
         """The interpreter's answer to the user's last prompt."""
 
 
-# --- capabilities of simulated users (what a sweep may ask of them) ----------------------------
+# --- capabilities: what a component may require of another (``Component.requires``) ----------------
 #
-# Protocols: a user has the capability when it has these members; nothing needs to inherit them.
+# Each is a protocol: a component has the capability when it has these members; nothing needs to
+# inherit from them. The first line of each docstring is how errors name the capability.
+
+
+@runtime_checkable
+class LinearModelPlant(Protocol):
+    """a plant with a linear model (``linear_model() -> (A, B)``, the position in the first two states)
+
+    x(k+1) = A x(k) + B u(k) exactly, with the same Δt as the plant's ``dt``."""
+
+    def linear_model(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
+class KinematicModelPlant(Protocol):
+    """a plant with a kinematic model (``kinematic_model()`` with ``dt``, ``wheelbase``, ``steer_bound``)
+
+    A car-like plant: the state is [x, y, heading ψ, speed v], the input the steering angle δ."""
+
+    def kinematic_model(self) -> Any: ...
 
 
 @runtime_checkable
@@ -352,6 +376,12 @@ class VectorisableUser(ThetaUser, ExplainingUser, Protocol):
     def batch_rule(cls, params: Params) -> BatchRule | None: ...
 
 
+def capability_text(protocol: type) -> str:
+    """How errors name a capability: the first line of its docstring."""
+    doc = (protocol.__doc__ or protocol.__name__).strip()
+    return doc.splitlines()[0]
+
+
 # --- build context -------------------------------------------------------------------------------
 
 
@@ -366,11 +396,40 @@ class Context:
     roots: tuple[Path, ...] | None = None
     """Folders the config's paths (``fields.ConfigPath``) must lie in; None: not confined."""
     plant: Plant | None = None
+    """The experiment's plant, once built (controllers and users are built after it)."""
     parameters: tuple[ParameterSpec, ...] = ()
+    """The controller's θ specs, once it is built (extractors, updaters and users see them)."""
     extras: dict[str, Any] = field(default_factory=dict)
+    builder: Any = None
+    """The :class:`~chatmpc_core.builder.ComponentBuilder` that builds this experiment's
+    components; None: the process's default (components built by hand, in tests)."""
+
+    def component_builder(self):
+        if self.builder is not None:
+            return self.builder
+        from chatmpc_core.builder import default_builder
+
+        return default_builder()
+
+    def entry(self, kind: str, type_name: str):
+        """The registry entry of ``type_name`` (``name`` or ``name@distribution``); KeyError
+        with a message listing what exists."""
+        return self.component_builder().entry(kind, type_name)
+
+    def build(self, kind: str, block: Mapping[str, Any], field: str | None = None, **overrides: Any):
+        """Build a component a component needs (e.g. an extractor's language-model backend)
+        from its block ``{type: NAME, ...}``, which sits at ``field`` of this component's block.
+        The config's faults are raised as ComponentError at ``field.…``, the plugin's own as
+        PluginError."""
+        path = ("", *field.split(".")) if field else ("",)
+        return self.component_builder().build(kind, block, self, path=path, **overrides)
 
     def resolve(self, path: str | Path) -> Path:
         """A path from the config, relative to the config file that named it."""
+        from chatmpc_core.resources import bundled
+
+        if bundled(path) is not None:
+            return bundled(path)
         p = Path(path).expanduser()
         if p.is_absolute():
             return p

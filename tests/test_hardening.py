@@ -72,6 +72,8 @@ def tree(tmp_path):
         (NAV, "controller.solver_options={tol_gap_abs: .nan}", "controller.solver_options.tol_gap_abs"),
         (NAV, "seed=-1", "seed"),
         (NAV, "runtime.path_samples=100000000000", "runtime.path_samples"),
+        (NAV, "controller.horizon=100000000", "controller.horizon"),
+        (DRIVE, "controller.samples=1000000000", "controller.samples"),
     ],
 )
 def test_non_finite_and_out_of_range_numbers_are_exit_2_naming_the_field(config, setting, field):
@@ -286,6 +288,13 @@ def test_allow_path_lets_a_chosen_folder_in(tree):
     env = {"CHATMPC_ALLOW_PATH": ""}
     assert cli("validate", cfg, env=env)[0] == 2
     code, out = cli("--allow-path", tree / "outside", "validate", cfg, env=env)
+    assert code == 0, out
+
+
+def test_bundled_configs_are_allowed_from_any_folder(tree):
+    cfg = write(tree / "outside" / "mine.yaml", "extends: chatmpc:navigation_env_a_regex.yaml\n"
+                "extractor: {type: regex, intents: 'chatmpc:intents/navigation.yaml'}\n")
+    code, out = cli("validate", cfg, env={"CHATMPC_ALLOW_PATH": ""})
     assert code == 0, out
 
 
