@@ -323,6 +323,7 @@ def interpret(
             row = exp.interpreter.interpret(prompt).as_dict()
             keys = ("prompt", "intent", "marker", "confidence", "understood", "command")
             out = {**{k: row[k] for k in keys}, "theta": row["theta_after"], "reply": row["reply"]}
+            out.update({k: row[k] for k in ("question", "answered_question", "error") if row.get(k)})
         if as_json:
             typer.echo(strict_json(out, ensure_ascii=False))
         else:
