@@ -146,6 +146,8 @@ class SafeFolder:
             raise _refuse(self.root, f"cannot open the output folder ({exc.strerror})") from None
 
     def _dir_of(self, rel: str, create: bool = True) -> tuple[int, str, Path]:
+        if self.fd is None:  # never relative to the working folder (dir_fd=None would be)
+            raise ValueError(f"{self.root}: the record's folder is closed")
         parts = rel.split("/")
         for part in parts:
             _check_part(part, self.root)
@@ -300,7 +302,16 @@ class RunRecord:
             self._trajectory = self._writer = None
 
     def summary(self, data: dict) -> None:
-        write_json_atomic("summary.json", data, self.folder)
+        if self.folder.fd is not None:
+            write_json_atomic("summary.json", data, self.folder)
+            return
+        # After close (the session completes the summary once the figures are drawn): the
+        # folder is opened afresh, with the same checks.
+        folder = SafeFolder(self.dir)
+        try:
+            write_json_atomic("summary.json", data, folder)
+        finally:
+            folder.close()
 
     def open(self, rel: str, mode: str = "wb", **kwargs: Any):
         """A file below the record's folder (e.g. ``figures/theta.png``), opened safely."""
