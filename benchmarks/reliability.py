@@ -578,14 +578,38 @@ def hostile_prompts(extractor: str, n: int, seed: int = 0) -> dict:
                 bad.append({"case": i, "kind": kind, "prompt": text[:80], "problem": problem})
         else:
             clean += 1
+    file_ok = None
+    if extractor != "fewshot_llm":  # exactly one answer per line of a prompt file, too
+        # (files are limited to 1 MiB: the prompts of up to 2 000 characters go in it)
+        file_ok = _one_answer_per_line(extractor, [t for _, t in prompts if "\n" not in t and len(t) <= 2000])
+        clean += file_ok
+        if not file_ok:
+            bad.append({"case": "interpret --file", "problem": "not one answer per line"})
     ordered = sorted(latencies)
 
     def pct(q: float) -> float:
         return round(1e3 * ordered[min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1)], 2) if ordered else 0.0
 
-    return {"cases": n, "clean": clean, "extractor": extractor, "p50_ms": pct(0.5), "p99_ms": pct(0.99),
+    return {"cases": n + (file_ok is not None), "clean": clean, "extractor": extractor, "p50_ms": pct(0.5), "p99_ms": pct(0.99),
             "max_ms": pct(1.0), "budget_ms": round(budget * 1e3), **counts, "unclean": bad,
             "seconds": round(time.perf_counter() - start, 1)}
+
+
+def _one_answer_per_line(extractor: str, lines: list[str]) -> bool:
+    """``chatmpc interpret --file`` on ``lines``: exactly one JSON answer per line, in order."""
+    from typer.testing import CliRunner
+
+    from chatmpc_core.cli import app
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "prompts.txt"
+        path.write_text("".join(line + "\n" for line in lines), encoding="utf-8", errors="surrogatepass")
+        result = CliRunner().invoke(app, ["interpret", str(CONFIGS / EXTRACTOR_CONFIGS[extractor]), "--file",
+                                          str(path), "--json"])
+    if result.exit_code != 0:
+        return False
+    rows = [json.loads(l, parse_constant=_no_constant) for l in result.stdout.splitlines() if l.strip()]
+    return [r["prompt"] for r in rows] == [l[:-1] if l.endswith("\r") else l for l in lines]
 
 
 # --- injected faults in real runs -------------------------------------------------------------------------
@@ -661,18 +685,31 @@ def _controller_fault(kind: str, seed: int):
 
 
 def _solver_fault(seed: int):
-    """Clarabel (cbf_mpc's direct path) reports a failed solve on 10 % of its calls."""
+    """Clarabel (cbf_mpc's direct path) fails every solve of a step on 10 % of the steps."""
     from chatmpc_plugins.controllers import cbf_mpc
 
-    fire = _Nth(p=0.10, seed=seed)
+    fire = _Nth(p=0.10, at=(5,), seed=seed)
+    failing = {"now": False, "steps": 0}
     original = cbf_mpc._DirectClarabel.solve
 
     def solve(self):
         status, U, E = original(self)
-        return ("solver_error", None, None) if fire() else (status, U, E)
+        return ("solver_error", None, None) if failing["now"] else (status, U, E)
 
     def patch(exp):
-        assert exp.controller.backend_in_use() == "clarabel" if hasattr(exp.controller, "backend_in_use") else True
+        if exp.controller.backend != "clarabel":
+            raise RuntimeError("cbf_mpc does not use the direct Clarabel path")
+        act = exp.controller.act
+
+        def stepped(x):
+            failing["now"] = fire()
+            failing["steps"] += failing["now"]
+            try:
+                return act(x)
+            finally:
+                failing["now"] = False
+
+        exp.controller.act = stepped
         cbf_mpc._DirectClarabel.solve = solve
         return lambda: setattr(cbf_mpc._DirectClarabel, "solve", original)
     return patch
@@ -790,6 +827,8 @@ def _fault_seen(name: str, folder: Path, summary: dict) -> str:
     elif name.startswith("solver"):
         if "solver_fallback" not in kinds:
             return "no solver_fallback event"
+        if any(t.get("collided") for t in summary.get("trials", [])):
+            return "an obstacle was entered after the solver failures"
     else:
         said = [e for e in events if (e.get("event") or e.get("kind")) in ("prompt", "interpretation", "reply")]
         if not said:
@@ -834,9 +873,9 @@ def _run_record_ok(out: Path, sig: str, code: int, figures: bool) -> str:
     """A killed run's record: every event line parses but perhaps a cut last one; summary.json
     strict JSON where it exists (always after SIGINT/SIGTERM); complete only with its figures."""
     if not out.exists():
-        return "" if sig == "SIGKILL" else "no record after a catchable signal"
-    if sig != "SIGKILL" and code not in (0, 130):
-        return f"exit {code} after {sig}"
+        return ""  # stopped while starting: nothing written, nothing to read
+    if sig != "SIGKILL" and code not in (0, 130) and not _complete(out):
+        return f"exit {code} after {sig}"  # (after a complete record, the default handler may end it)
     events = out / "events.jsonl"
     if events.exists():
         lines = events.read_text(errors="replace").split("\n")
@@ -861,28 +900,43 @@ def _run_record_ok(out: Path, sig: str, code: int, figures: bool) -> str:
     return ""
 
 
+def _complete(out: Path) -> bool:
+    try:
+        return bool(json.loads((out / "summary.json").read_text()).get("complete"))
+    except (OSError, ValueError):
+        return False
+
+
 def interrupted_runs(n: int = 21, seed: int = 0, timeout_s: float = 60.0) -> dict:
     """``n`` ``chatmpc run`` subprocesses, each sent SIGKILL, SIGINT or SIGTERM (in turn) at a
     seeded random moment (start-up, trials, figures); the record must be readable."""
     rng = random.Random(seed)
-    out = {"cases": 0, "clean": 0, "by_signal": {s: 0 for s in SIGNALS}, "finished_first": 0, "unclean": []}
+    out = {"cases": 0, "clean": 0, "by_signal": {s: 0 for s in SIGNALS}, "finished_first": 0, "before_record": 0,
+           "unclean": []}
     workdir = Path(tempfile.mkdtemp(prefix="chatmpc-interrupts-"))
+    def args(folder: Path, figures: bool) -> list[str]:
+        return [*_chatmpc(), "run", str(CONFIGS / "navigation_env_a_regex.yaml"), "--out", str(folder), "-q",
+                "--set", "runtime.max_steps=100", "--set", f"output.figures={str(figures).lower()}"]
+
     try:
+        t0 = time.perf_counter()  # an uninterrupted run (with figures) sets the range of moments
+        subprocess.run(args(workdir / "whole", True), cwd=workdir, capture_output=True, timeout=timeout_s * 3)
+        whole = time.perf_counter() - t0
+        out["whole_run_s"] = round(whole, 2)
         for i in range(n):
             sig = SIGNALS[i % len(SIGNALS)]
             figures = i % 2 == 0
             folder = workdir / f"run{i}"
-            args = [*_chatmpc(), "run", str(CONFIGS / "navigation_env_a_regex.yaml"), "--out", str(folder), "-q",
-                    "--set", "runtime.max_steps=60", "--set", f"output.figures={str(figures).lower()}"]
-            proc = subprocess.Popen(args, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-            time.sleep(rng.uniform(0.3, 6.0))
+            proc = subprocess.Popen(args(folder, figures), cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            time.sleep(rng.uniform(0.1, whole))
             finished = proc.poll() is not None
             if not finished:
                 proc.send_signal(getattr(signal, sig))
             try:
                 _, err = proc.communicate(timeout=timeout_s)
                 problem = _run_record_ok(folder, "none" if finished else sig, proc.returncode, figures)
-                if b"Traceback" in err:
+                out["before_record"] += not folder.exists()
+                if b"Traceback" in err and folder.exists():
                     problem = problem or "traceback: " + err.decode(errors="replace")[-200:]
             except subprocess.TimeoutExpired:
                 proc.kill()
@@ -921,7 +975,7 @@ blocks:
 """
 
 
-def interrupted_sweep(kills: int = 4, draws: int = 60, seed: int = 0, timeout_s: float = 120.0) -> dict:
+def interrupted_sweep(kills: int = 4, draws: int = 300, seed: int = 0, timeout_s: float = 120.0) -> dict:
     """``chatmpc sweep --workers 2`` (the slow per-run engine) killed ``kills`` times at seeded
     random moments (SIGKILL, SIGINT, SIGTERM in turn) and resumed each time, then run to the end.
     Clean: every worker gone within 10 s of each kill, and the final rows equal those of an
@@ -968,7 +1022,13 @@ def interrupted_sweep(kills: int = 4, draws: int = 60, seed: int = 0, timeout_s:
                     out["unclean"].append({"case": "resumed sweep vs reference", "problem": problem})
                 break
             sig = SIGNALS[k % len(SIGNALS)]
-            time.sleep(rng.uniform(1.5, 6.0))
+            results = folder / "results.jsonl"
+            before = results.stat().st_size if results.exists() else 0
+            deadline = time.time() + timeout_s
+            while time.time() < deadline and proc.poll() is None and (
+                    not results.exists() or results.stat().st_size <= before):
+                time.sleep(0.05)  # workers have started and written a row of this round
+            time.sleep(rng.uniform(0.0, 0.6))
             workers = _children(proc.pid)
             finished = proc.poll() is not None
             if not finished:
@@ -1015,7 +1075,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fault-repeats", type=int, default=1, help="Rounds of the injected-fault cases (other seeds).")
     ap.add_argument("--runs", type=int, default=21, help="chatmpc run subprocesses to interrupt.")
     ap.add_argument("--sweep-kills", type=int, default=4, help="Kills of the sweep before it may finish.")
-    ap.add_argument("--sweep-draws", type=int, default=60, help="Draws per block of the interrupted sweep.")
+    ap.add_argument("--sweep-draws", type=int, default=300, help="Draws per block of the interrupted sweep.")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", nargs="*", default=[], choices=PARTS, help="Run only these parts.")
     ap.add_argument("--skip", nargs="*", default=[], choices=PARTS)
@@ -1063,7 +1123,9 @@ def _detail(name: str, part: dict) -> str:
         return f"{len(FAULT_CASES)} kinds (controller, solver, extractor, LLM server); {part['seconds']} s"
     if name == "interrupts:run":
         by = ", ".join(f"{k} {v}" for k, v in part["by_signal"].items())
-        return f"clean by signal: {by}; finished before the signal: {part['finished_first']}"
+        return (f"clean by signal: {by}; finished before the signal: {part['finished_first']}, "
+                f"stopped before the record began: {part['before_record']}; "
+                f"moments in 0.1-{part.get('whole_run_s')} s (an uninterrupted run)")
     if name == "interrupts:sweep":
         return f"kills {part['kills']}, orphan workers {part['orphans']}, rows {part['rows']}"
     return ""
