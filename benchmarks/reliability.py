@@ -928,7 +928,8 @@ def interrupted_runs(n: int = 21, seed: int = 0, timeout_s: float = 60.0) -> dic
             figures = i % 2 == 0
             folder = workdir / f"run{i}"
             proc = subprocess.Popen(args(folder, figures), cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-            time.sleep(rng.uniform(0.1, whole))
+            moment = rng.uniform(0.1, whole)
+            time.sleep(moment)
             finished = proc.poll() is not None
             if not finished:
                 proc.send_signal(getattr(signal, sig))
@@ -940,14 +941,15 @@ def interrupted_runs(n: int = 21, seed: int = 0, timeout_s: float = 60.0) -> dic
                     problem = problem or "traceback: " + err.decode(errors="replace")[-200:]
             except subprocess.TimeoutExpired:
                 proc.kill()
-                proc.communicate()
+                _, err = proc.communicate()
                 problem = f"hang: no exit {timeout_s:g} s after {sig}"
             out["cases"] += 1
             out["finished_first"] += finished
             out["by_signal"][sig] += not problem
             out["clean"] += not problem
             if problem:
-                out["unclean"].append({"case": i, "signal": sig, "problem": problem})
+                out["unclean"].append({"case": i, "signal": sig, "problem": problem, "moment_s": round(moment, 2),
+                                       "stderr": err.decode(errors="replace")[-400:] if err else ""})
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
     return out

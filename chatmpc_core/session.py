@@ -49,6 +49,25 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _interrupted_at_start(out: Path, experiment: Experiment, record: RunRecord | None) -> None:
+    """Ctrl-C or SIGTERM while the record was being set up: a folder already made still gets a
+    strict-JSON summary (no trials, ``interrupted: true``)."""
+    from chatmpc_core.record import write_json_atomic
+
+    data = {
+        "name": experiment.config.name, "complete": False, "interrupted": True, "seed": experiment.config.seed,
+        "parameters": [{"name": s.name, "initial": s.initial, "lower": s.lower, "upper": s.upper}
+                       for s in experiment.context.parameters],
+        "theta_history": [dict(experiment.interpreter.theta)], "trials": [], "errors": [],
+    }
+    with contextlib.suppress(Exception):
+        if record is not None:
+            record.close()
+    with contextlib.suppress(Exception):
+        if out.is_dir() and not out.is_symlink():
+            write_json_atomic(out / "summary.json", data)
+
+
 def run_session(
     experiment: Experiment,
     out_dir: str | Path | None,
@@ -73,8 +92,13 @@ def run_session(
         return Runner(experiment, record, control=control, listener=listener, progress=progress).run()
     out = Path(out_dir)
     with sigterm_as_interrupt():
-        record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment))
-        runner = Runner(experiment, record, control=control, listener=listener, progress=progress)
+        record = None
+        try:
+            record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment))
+            runner = Runner(experiment, record, control=control, listener=listener, progress=progress)
+        except KeyboardInterrupt:
+            _interrupted_at_start(out, experiment, record)
+            raise
         try:
             summary = runner.run(final=False)
         finally:

@@ -166,3 +166,21 @@ def test_item9_cbf_mpc_with_a_short_horizon_keeps_out_of_the_toy(tmp_path):
     trials = summary(out)["trials"]
     assert len(trials) == 3 and not any(t["collided"] for t in trials)
     assert all(d >= -1e-6 for t in trials for d in t["min_clearance"].values() if math.isfinite(d))
+
+
+def test_item10_an_interrupt_while_the_record_is_set_up_still_leaves_a_summary(tmp_path, monkeypatch):
+    # Found by the campaign: SIGINT 0.5 s into `chatmpc run` left a folder without summary.json.
+    from chatmpc_core import session
+    from chatmpc_core.experiment import load_experiment
+
+    exp = load_experiment(CONFIGS / "navigation_env_a_regex.yaml", ["output.figures=false"])
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(session, "Runner", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        session.run_session(exp, tmp_path / "run")
+    s = summary(tmp_path / "run")
+    assert s["interrupted"] and not s["complete"] and s["trials"] == []
+    assert reliability._run_record_ok(tmp_path / "run", "SIGINT", 130, figures=False) == ""

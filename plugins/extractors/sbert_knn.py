@@ -473,7 +473,7 @@ class Factored:
     def _up(self, text: str, e: np.ndarray, group: int) -> float:
         z = (1 - self.EMBEDDING_VOTE) * self.direction_words.logits(self._direction_features(text, group))[0]
         z += self.EMBEDDING_VOTE * self.direction_embedding.logits(e - self.centres[group])[0]
-        return float(1.0 / (1.0 + np.exp(-z)))
+        return float(1.0 / (1.0 + np.exp(-np.clip(z, -500.0, 500.0))))  # no overflow on odd prompts
 
     def scores(self, text: str, e: np.ndarray) -> tuple[np.ndarray, float]:
         if self.group_model is None:
