@@ -46,6 +46,26 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _interrupted_at_start(out: Path, experiment: Experiment, record: RunRecord | None) -> None:
+    """Ctrl-C or SIGTERM while the record was being set up: a folder already made still gets a
+    strict-JSON summary (no trials, ``interrupted: true``)."""
+    from chatmpc_core.record import RECORD_FORMAT, write_json_atomic
+
+    data = {
+        "record_format": RECORD_FORMAT,
+        "name": experiment.config.name, "complete": False, "interrupted": True, "seed": experiment.config.seed,
+        "parameters": [{"name": s.name, "initial": s.initial, "lower": s.lower, "upper": s.upper}
+                       for s in experiment.context.parameters],
+        "theta_history": [dict(experiment.interpreter.theta)], "trials": [], "errors": [],
+    }
+    with contextlib.suppress(Exception):
+        if record is not None:
+            record.close()
+    with contextlib.suppress(Exception):
+        if out.is_dir() and not out.is_symlink():
+            write_json_atomic(out / "summary.json", data)
+
+
 def run_session(
     experiment: Experiment,
     out_dir: str | Path | None,
@@ -67,11 +87,17 @@ def run_session(
     if record is None and out is None:
         raise ValueError("run_session needs out_dir or a record")
     with sigterm_as_interrupt():
-        if record is None:
-            # versions.json names the config files: replay resolves relative paths next to them.
-            record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment),
-                               {"config_files": [str(f) for f in experiment.raw.files]})
-        runner = Runner(experiment, record, control=control, listener=listener, progress=progress)
+        own = record is None
+        try:
+            if own:
+                # versions.json names the config files: replay resolves relative paths next to them.
+                record = RunRecord(out, experiment.raw.data, plugin_distributions(experiment),
+                                   {"config_files": [str(f) for f in experiment.raw.files]})
+            runner = Runner(experiment, record, control=control, listener=listener, progress=progress)
+        except KeyboardInterrupt:
+            if out is not None:
+                _interrupted_at_start(out, experiment, record if own else None)
+            raise
         try:
             summary = runner.run(final=False)
         finally:
