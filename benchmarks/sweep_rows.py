@@ -6,7 +6,7 @@ few draws per grid cell, and compare them with a saved reference, row for row.
 
 The bundled files are copied with their folder tree (so relative paths, and with them every
 run's key and seed, stay as in the originals); only ``draws`` and ``max_trials`` are lowered.
-tests/test_sweep_reference.py runs the same comparison.
+tests/core/test_sweep_reference.py runs the same comparison.
 """
 
 from __future__ import annotations

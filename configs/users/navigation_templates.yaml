@@ -1,7 +1,7 @@
 # What simulated users say about the navigation parameters (experiment A), by marker direction.
 # θ_vase, θ_toy are CBF decay rates: -1 (smaller θ) keeps more distance, +1 allows closer
 # (SPEC erratum 4). Every sentence must mean its marker to the bundled regex extractor with
-# intents/navigation.yaml; tests/test_simulated_users.py checks each one.
+# intents/navigation.yaml; tests/plugins/test_simulated_users.py checks each one.
 templates:
   vase:
     -1:

@@ -27,7 +27,7 @@ from test_llm_backends import _reference, needs_torch, tiny_model_dir
 from chatmpc_core.interfaces import Context, ParameterSpec
 from chatmpc_core.llm import LLMError, LLMTimeout
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 pytestmark = needs_torch
 
 

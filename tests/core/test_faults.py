@@ -20,7 +20,7 @@ from chatmpc_core.runtime import MAX_CONTROLLER_FAULTS, Runner, RunListener
 
 from conftest import CONFIGS, ROOT
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "data"
 
 
 def run(tmp_path, registry, overrides=()):

@@ -4,22 +4,22 @@ escapes its folder", items 1-11).
 
 Where another test file already covers an item, it is named here instead of repeated:
 
-1. dead interpreter thread: tests/test_faults.py::test_the_cli_repro_with_no_parameters_ends,
-   tests/test_interpreter_robustness.py (bad markers); here its repro line and the injected
+1. dead interpreter thread: tests/core/test_faults.py::test_the_cli_repro_with_no_parameters_ends,
+   tests/core/test_interpreter_robustness.py (bad markers); here its repro line and the injected
    extractor faults.
-2. θ leaving its bounds: tests/test_interpreter_robustness.py::test_nan_eta0_never_reaches_theta,
+2. θ leaving its bounds: tests/core/test_interpreter_robustness.py::test_nan_eta0_never_reaches_theta,
    ::test_theta_stays_finite_and_within_bounds_whatever_the_updater_returns; here hostile prompts.
-3. NaN/inf in configs and controller outputs: tests/test_hardening.py (non-finite fields, strict
-   records), tests/test_faults.py; here the x0 repro and NaN/wrong-shaped inputs in runs.
-4. regex time: tests/test_regex_extractor.py; here 4 kB and 50 kB prompts and the prompt limit.
-5. trickling LLM servers: tests/test_hardening.py (deadlines); here broken servers during runs.
-6. links and escaping names, 7. echoed contents, 8. exit 1 without a field: tests/test_hardening.py
+3. NaN/inf in configs and controller outputs: tests/core/test_hardening.py (non-finite fields, strict
+   records), tests/core/test_faults.py; here the x0 repro and NaN/wrong-shaped inputs in runs.
+4. regex time: tests/plugins/test_regex_extractor.py; here 4 kB and 50 kB prompts and the prompt limit.
+5. trickling LLM servers: tests/core/test_hardening.py (deadlines); here broken servers during runs.
+6. links and escaping names, 7. echoed contents, 8. exit 1 without a field: tests/core/test_hardening.py
    (mutated configs, hostile files); here the ``max_iter: -1`` repro.
-9. CBF fallback: tests/test_cbf_mpc.py::test_short_horizon_enters_the_toy_bare_and_stays_out_with_rescue;
+9. CBF fallback: tests/plugins/test_cbf_mpc.py::test_short_horizon_enters_the_toy_bare_and_stays_out_with_rescue;
    here the repro line.
 10. controller exception, SIGTERM, kill during figures, orphan sweep workers: here (faults,
     interrupts).
-11. ``interpret --file`` lines: tests/test_hardening.py, tests/test_interpreter_robustness.py; here
+11. ``interpret --file`` lines: tests/core/test_hardening.py, tests/core/test_interpreter_robustness.py; here
     every hostile prompt through ``--file``.
 """
 
@@ -34,7 +34,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 

@@ -8,7 +8,7 @@ from chatmpc_core import Intent, IntentExtractor
 from chatmpc_core.experiment import load_experiment
 from chatmpc_core.interpreter import Interpreter
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "data"
 
 
 @pytest.fixture
@@ -79,7 +79,7 @@ def test_extractor_marker_is_restricted_to_signs(interpreter):
 from chatmpc_core import Clarification, Option, ParameterSpec  # noqa: E402
 from chatmpc_core.intents import direction_question, load_intents, which_question  # noqa: E402
 
-NAVIGATION_INTENTS = load_intents(Path(__file__).parent.parent / "configs" / "intents" / "navigation.yaml")
+NAVIGATION_INTENTS = load_intents(Path(__file__).parents[2] / "configs" / "intents" / "navigation.yaml")
 TWO = [ParameterSpec("vase", 0.4, 0.01, 1.0), ParameterSpec("toy", 0.4, 0.01, 1.0)]
 
 
@@ -120,7 +120,7 @@ def test_the_direction_question_is_worded_from_the_intents():
     assert [o.marker for o in q.options] == [{"vase": -1}, {"vase": 1}]
     assert {"more", "further", "away", "first"} <= set(q.options[0].answers)
     assert {"less", "closer", "second"} <= set(q.options[1].answers)
-    driving = load_intents(Path(__file__).parent.parent / "configs" / "intents" / "driving.yaml")
+    driving = load_intents(Path(__file__).parents[2] / "configs" / "intents" / "driving.yaml")
     front = direction_question("front", driving)
     assert front.question == "Avoiding an obstacle in front: more, or less?"
     assert [o.marker for o in front.options] == [{"front": 1}, {"front": -1}]

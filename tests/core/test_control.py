@@ -12,7 +12,7 @@ from chatmpc_core.record import RunRecord
 from chatmpc_core.runtime import RunControl, Runner, RunListener, StepFrame
 from chatmpc_core.session import run_session
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "data"
 QUIET = ["user.prompts=[]"]
 FAST_REALTIME = ["runtime.realtime=true", "plant.dt=0.01", "runtime.stop_at_goal=false"]
 

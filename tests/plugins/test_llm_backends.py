@@ -18,7 +18,7 @@ import pytest
 from chatmpc_core.interfaces import Context
 from chatmpc_core.llm import Deadline, LLMBackend, LLMError, LLMTimeout, match_label
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 

@@ -10,7 +10,7 @@ from chatmpc_core.config import load_config
 from chatmpc_core.errors import ConfigError
 from chatmpc_core.experiment import load_experiment
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "data"
 
 
 def problems(path, overrides=(), registry=None):

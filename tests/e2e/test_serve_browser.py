@@ -19,7 +19,7 @@ import pytest
 
 from chatmpc_core import serve
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 # Screenshots go to CHATMPC_SCREENSHOTS (set it to docs/images to refresh the README's), else to
 # a temporary folder: a test run never writes into the checkout.

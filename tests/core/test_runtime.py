@@ -11,7 +11,7 @@ from chatmpc_core.experiment import load_experiment
 from chatmpc_core.record import RunRecord
 from chatmpc_core.runtime import InterpreterWorker, Runner
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "data"
 
 
 def run(tmp_path, registry, overrides=()):
