@@ -198,3 +198,13 @@ def test_the_held_out_prompts_keep_the_measured_levels(navigation, driving):
         assert r["rejection_rate"] >= 0.90, r["errors"]
     assert two["markers"]["multi"]["exact_match"] >= 0.80, two["errors"]
     assert two["markers"]["multi"]["wrong_sign"] <= 0.10, two["errors"]
+
+
+@pytest.mark.parametrize("prompt, marker", [
+    ("whoa, that was really close to the vase", {"vase": -1, "toy": 0}),
+    ("that was close to the toy!", {"vase": 0, "toy": -1}),
+    ("you can get close to the vase", {"vase": 1, "toy": 0}),
+])
+def test_a_near_miss_said_of_what_just_happened_asks_for_more_room(navigation, prompt, marker):
+    intent = navigation.extract(prompt)
+    assert intent.understood and {k: intent.marker.get(k, 0) for k in marker} == marker

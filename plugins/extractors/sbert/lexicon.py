@@ -62,7 +62,10 @@ PERMISSIONS = frozenset("can may could might ok okay fine alright allowed free s
 # Idioms of a narrow escape, read as contact: "that was a close shave", "you cut it fine".
 _NARROW = re.compile(
     r"\b(near miss|near thing|close shave|close call|close one|cut it (really |very |a bit |too )?(fine|close)"
-    r"|on top of|within an inch|(a |one )?hair(s|'s)? (away|breadth|width)|inches from|an inch from)\b"
+    r"|on top of|within an inch|(a |one )?hair(s|'s)? (away|breadth|width)|inches from|an inch from"
+    # "whoa, that was really close to the vase": said of what just happened, a near miss.
+    r"|(that|it|this) (was|is|'s|got|came|went)( really| very| so| pretty| way| super| awfully| quite"
+    r"| a bit| a little| too)? (close|near|tight))\b"
 )
 _NARROW_TOKEN = "narrowescape"
 # "Oh no, you nearly hit it": an exclamation, not a negation.
