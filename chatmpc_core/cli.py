@@ -543,7 +543,11 @@ def sweep(
 
 
 def main() -> None:
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:
+        # A second Ctrl-C or SIGTERM while the first is being handled: still exit 130, quietly.
+        raise SystemExit(130) from None
 
 
 if __name__ == "__main__":

@@ -150,7 +150,7 @@ class Factored:
         z = self.direction_words.logits(self._direction_features(text, group))[0]
         if e is not None:
             z = (1 - self.EMBEDDING_VOTE) * z + self.EMBEDDING_VOTE * self.direction_embedding.logits(e - self.centres[group])[0]
-        return float(1.0 / (1.0 + np.exp(-np.clip(z, -500.0, 500.0))))  # no overflow on odd prompts
+        return float(1.0 / (1.0 + np.exp(-np.clip(float(z), -50.0, 50.0))))  # no overflow on odd prompts
 
     up = _up
 
