@@ -35,6 +35,12 @@ def draw_all(out_dir: Path, summary: dict, trials, environment, invert_y: bool =
     try:
         plt = _pyplot()
     except ImportError:
+        import importlib.util
+
+        if importlib.util.find_spec("matplotlib") is not None:
+            # Installed but failing to import (e.g. an interrupt swallowed half-way through its
+            # import): an error, so that the record is not called complete without its figures.
+            raise
         return []
     fig_dir = Path(out_dir) / "figures"
     folder = _folder(Path(out_dir))
