@@ -341,7 +341,12 @@ def extra_roots() -> tuple[Path, ...]:
 def allowed_roots(config: Path, extra: tuple[Path, ...] = ()) -> tuple[Path, ...]:
     """Folders the config at ``config`` (and what it extends) may read: the config's own folder
     tree, the package's configs, and the user's allowed folders."""
-    roots = (Path(config).resolve().parent, *packaged_config_roots(), *extra_roots(), *extra)
+    return folder_roots(Path(config).resolve().parent, extra)
+
+
+def folder_roots(folder: Path, extra: tuple[Path, ...] = ()) -> tuple[Path, ...]:
+    """:func:`allowed_roots` of a config in ``folder``."""
+    roots = (Path(folder).resolve(), *packaged_config_roots(), *extra_roots(), *extra)
     return tuple(dict.fromkeys(roots))
 
 

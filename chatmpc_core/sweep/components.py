@@ -108,7 +108,11 @@ class WorkerCache:
         key = canonical([block, [s.name for s in specs], str(base_dir)])
         if key not in self.extractors:
             entry = self.entry("extractor", block["type"])
-            context = Context(base_dirs=(base_dir,), parameters=tuple(specs), builder=self.builder)
+            from chatmpc_core.config import folder_roots
+
+            # Built again in the worker: its paths stay confined as when the plan checked them.
+            context = Context(base_dirs=(base_dir,), parameters=tuple(specs), builder=self.builder,
+                              roots=folder_roots(base_dir))
             self.extractors[key] = construct(entry, block, context, None, ())
         return self.extractors[key]
 

@@ -131,24 +131,14 @@ def test_a_sweep_name_cannot_leave_its_folder(tmp_path, chatmpc, name):
         assert not (tmp_path / "runs").exists() and not (tmp_path / "up").exists()
 
 
-def _children(pid: int) -> set[int]:
-    out = set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.add(int(stat.parent.name))
-    return out
+def _reliability():
+    """benchmarks/reliability.py: its /proc helpers list a sweep's worker processes."""
+    import importlib.util
 
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
+    spec = importlib.util.spec_from_file_location("reliability", ROOT / "benchmarks" / "reliability.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.mark.skipif(not Path("/proc").exists(), reason="needs /proc to list worker processes")
@@ -165,6 +155,8 @@ def test_workers_end_when_the_sweep_is_killed(tmp_path):
             break
         time.sleep(0.1)
     assert proc.poll() is None, "the sweep ended before it could be killed"
+    helpers = _reliability()
+    _children, _alive = helpers._children, helpers._alive
     workers = {c for c in _children(proc.pid)}
     assert workers, "no worker processes were started"
     os.kill(proc.pid, signal.SIGKILL)
