@@ -202,7 +202,8 @@ def draw(records: list[Record], out_dir: Path) -> list[Path]:
     plt = _pyplot()
     out_dir.mkdir(parents=True, exist_ok=True)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    labels = [f"[{i}] {r.name}" for i, r in enumerate(records, 1)]
+    # The record's folder tells apart runs of one config (a replay has its source's name).
+    labels = [f"[{i}] {r.path.name} ({r.name})" for i, r in enumerate(records, 1)]
     trials = sorted({n for r in records for n in r.trajectories})
     paths = []
 
