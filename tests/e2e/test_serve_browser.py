@@ -136,8 +136,10 @@ def test_navigation_env_a_in_chromium(browser, tmp_path, monkeypatch):
                                "document.getElementById('speed').dispatchEvent(new Event('change'))")
         click(browser, "btn-next")
         wait(browser, "window.chatmpc.frame && window.chatmpc.frame.trial === 2 && window.chatmpc.frame.step >= 2", 20)
-        first = canvas(browser)
-        time.sleep(0.15)
+        first, step = canvas(browser), browser.execute_script("return window.chatmpc.frame.step")
+        # One control step takes Δt = 0.2 s here: compare frames a step apart (and a draw later).
+        wait(browser, f"window.chatmpc.frame.step > {step}", 5, "the next control step")
+        time.sleep(0.1)
         assert canvas(browser) != first, "the scene did not change between two frames"
         # Mid-way through trial 2, paused: the picture in the README.
         wait(browser, "window.chatmpc.frame.step >= 11", 20)
