@@ -246,9 +246,12 @@ class SbertKnnExtractor(IntentExtractor):
             if g in clf.pairs and clf.evidence(parts[n].text, g) >= clf.MIN_EVIDENCE:
                 ups[n] = clf.up(parts[n].text, None if vectors is None else vectors[k], g)
         for n, part in enumerate(parts):
-            if part.bare and plain:
-                before = [m for m in plain if m < n]
-                ups[n] = ups[before[-1] if before else plain[0]]
+            said = [m for m in plain if m != n and ups[m] is not None]
+            if (part.bare or (part.echo and ups[n] is None)) and said:
+                # "... and the toy", "also the toy, my mum is angry": the direction of the
+                # nearest part before it that says one, else after it.
+                before = [m for m in said if m < n]
+                ups[n] = ups[before[-1] if before else said[0]]
             elif part.relation and ups[n - 1] is not None:  # "more room for the toy, less for the vase"
                 ups[n] = ups[n - 1] if part.relation > 0 else 1 - ups[n - 1]
         matched, torn, confidence = [], None, 1.0

@@ -24,9 +24,27 @@ LOCAL_SCOPE = 2
 # "don't worry so much"), where it only intensifies.
 EXCESS_WORDS = frozenset(
     """too overly excessively waste wasting wasted wastes such excessive ridiculous ridiculously
-    absurd absurdly crazy insane silly overkill pointless""".split()
+    absurd absurdly crazy insane silly overkill pointless stupid stupidly daft ages forever
+    eternity""".split()
 )
-EXCESS_PAIRS = frozenset({("so", "much"), ("that", "much"), ("more", "than")})
+EXCESS_PAIRS = frozenset({("so", "much"), ("that", "much"), ("more", "than"), ("bit", "much"),
+                          ("no", "reason"), ("for", "nothing"), ("to", "spare"), ("as", "if"),
+                          ("like", "it's"), ("like", "its")})
+# "so close", "that careful": excess when the next word is one of nearness, distance or caution.
+INTENSIFIERS = frozenset({"so", "that"})
+# A clause of nothing but a verdict ("..., kinda silly", "..., no need", "haha why") says the
+# clause before it was overdone.
+VERDICT_WORDS = frozenset(
+    """why need necessary unnecessary needless pointless overkill silly stupid ridiculous absurd
+    crazy insane daft much bit honestly haha lol lmao seriously man dude mate reason what""".split()
+)
+# A permission ("you can go by it", "feel free to pass", "it's fine to ...") leans towards letting
+# the robot closer; the term "#permit" carries it, so a plain "you may go by it" is not a shrug.
+PERMIT = "#permit"
+_PERMIT = re.compile(
+    r"\b(you (can|may|could|might)|feel free|(you're|you are) (allowed|free|welcome)|allowed to"
+    r"|(ok|okay|fine|alright|safe) (to|if))\b"
+)
 # "No problem getting close", "not an issue": the negation is spent on the noun, and says the
 # rest is fine.
 APPROVALS = frozenset("problem problems issue issues worries harm trouble deal danger".split())
@@ -40,12 +58,19 @@ FUNCTION_WORDS = frozenset(
     """the a an to of it its you your you're yours i me my we us our is are am be being been
     was were that this these those please can could would will with about for from by on in at
     and so or there there's it's i'm do does did have has had get go just bit little very much
-    some any up as one then now next time really nearly almost practically basically""".split()
+    some any up as one then now next time really nearly almost practically basically kinda sorta
+    like literally honestly actually way around round by""".split()
 )
 _TOKEN = re.compile(r"[a-z]+(?:'[a-z]+)?|[.,;:!?]")
 
 # Chat spelling, before anything else: "u r 2 close 2 the vase".
-_CHAT = {"u": "you", "r": "are", "ur": "you're", "pls": "please", "plz": "please", "thx": "thanks"}
+_CHAT = {
+    "u": "you", "r": "are", "ur": "you're", "ya": "you", "yr": "your", "pls": "please", "plz": "please",
+    "thx": "thanks", "soo": "so", "noo": "no", "rite": "right", "infront": "in front", "theres": "there's",
+    "thats": "that's", "im": "i'm", "gonna": "going to", "wanna": "want to", "n": "and", "&": "and",
+    "cuz": "because", "coz": "because", "bc": "because", "thru": "through", "abt": "about",
+}
+_REPEATS = re.compile(r"([a-z])\1{2,}")  # "sooo", "tooooo", "pleeease"
 _TWO = re.compile(r"\b2\b(?=\s+(\w+))")
 
 # Words of contact: a complaint ("you nearly hit it", "I don't want you bumping it") asks for
@@ -57,7 +82,9 @@ _CONTACT_WORDS = """hit hitting bump bumping knock knocking clip clipping graze 
     brush brushing touch touching crash crashing smash smashing ram ramming strike striking
     collide colliding nudge nudging topple toppling squish squishing squash squashing crush
     crushing flatten flattening skim skimming shave shaving scratch scratching tip tipping
-    whack bash ding""".split()
+    whack bash ding break breaking broke broken shatter shattering shattered crack cracked
+    damage damaged dent dented wreck wrecked destroy destroyed ruin ruined wobble wobbled wobbling
+    fell fall falling falls pieces smashed chipped trample trampled""".split()
 PERMISSIONS = frozenset("can may could might ok okay fine alright allowed free safe welcome".split())
 # Idioms of a narrow escape, read as contact: "that was a close shave", "you cut it fine".
 _NARROW = re.compile(
@@ -65,7 +92,27 @@ _NARROW = re.compile(
     r"|on top of|within an inch|(a |one )?hair(s|'s)? (away|breadth|width)|inches from|an inch from"
     # "whoa, that was really close to the vase": said of what just happened, a near miss.
     r"|(that|it|this) (was|is|'s|got|came|went)( really| very| so| pretty| way| super| awfully| quite"
-    r"| a bit| a little| too)? (close|near|tight))\b"
+    r"| a bit| a little| too)? (close|near|tight)"
+    r"|(barely|hardly|only|just) (a |an |one |two |a few )?(finger|fingers|finger's|inch|inches|hair|hair's"
+    r"|centimet\w*|millimet\w*|cm|mm|whisker)\b|by a (whisker|hair|nose|finger|inch)"
+    r"|(a )?goner|heart attack|for comfort"
+    # Running into or over something: "you practically ran into the toy", "went right over it".
+    r"|(ran|run|runs|running|drove|drive|drives|driving|crashed|crash|bumped|banged|slammed|smashed"
+    r"|knocked|plowed|ploughed|rolled|roll|rolling)( right| straight| smack| almost| nearly)? (into|over|through)"
+    r"(?! (to|there|here)\b)"
+    r"|(went|go|goes|going)( right| straight)? over(?! (to|there|here)\b)"
+    r"|(step|steps|stepped|stepping|trod|tread|treading|stood|stand|standing|stomp|stomped|sat|sit) (on|onto)"
+    r")\b"
+)
+# Assurances that nothing can happen to the object: "it won't break", "it doesn't bite", "it's
+# only a plastic toy". They read as "fine".
+_ASSURANCE = re.compile(
+    r"\b((is|are|it's|its|'s) not (breaking|cracking|tipping over|falling over|falling|going to break)"
+    r"|(won't|wont|will not|isn't going to|is not going to|not going to|doesn't|doesnt|does not|never"
+    r"|(?<!you )(can't|cant|cannot|can not))( ever)? (break|crack|shatter|chip|smash|tip over|tip"
+    r"|fall over|fall|topple|get hurt|get damaged|get broken|be hurt|be damaged|be broken|mind|bite|matter)"
+    r"|(it's|its|it is|that's|that is|they're|theyre|they are|is)( only| just| merely)( a| an| some)?"
+    r"|can take (a |the )?(hit|bump|knock|knocks|bumps))\b"
 )
 _NARROW_TOKEN = "narrowescape"
 # "Oh no, you nearly hit it": an exclamation, not a negation.
@@ -76,10 +123,16 @@ WORD_CLASSES = {
     "#room": """room space gap berth clearance margin distance buffer detour circle loop swerve
         swing berth leeway spacing""",
     "#near": """close closer closely near nearer nearby beside tight tighter tightly hug
-        tighten approach past alongside""",
-    "#far": "far farther further away back clear off wide wider widely avoid dodge evade",
+        tighten approach past alongside cut""",
+    "#far": "far farther further away back clear off wide wider widely avoid dodge evade steer",
     "#caution": """careful carefully cautious caution care worry worried fuss nervous scared
-        afraid anxious tiptoe wary timid gentle fear""",
+        afraid anxious tiptoe wary timid gentle fear mind watch delicate fragile precious valuable
+        breakable priceless expensive antique heirloom gently slow slowly jumpy paranoid fussy
+        hesitant glass crystal porcelain china ceramic scary dangerous frightening""",
+    "#big": "huge giant massive enormous big large vast whole loads lots tons miles mile metre meter yards",
+    # Words that say the object can take it ("it's fine", "it's rubber", "no problem").
+    "#fine": """fine ok okay alright sturdy solid tough robust durable unbreakable indestructible
+        cheap harmless soft plastic rubber foam stone metal steel wooden wood concrete iron""",
 }
 # "so close", "so careful", "such a huge gap": excess when "so" qualifies a word of a class.
 _SO_TARGET_SUFFIXES = ("ly", "ful", "ous")
@@ -87,6 +140,8 @@ _SO_TARGET_SUFFIXES = ("ly", "ful", "ous")
 
 def stem(word: str) -> str:
     """A light suffix stripper: enough to meet "closer" with "close", "carefully" with "careful"."""
+    if word.endswith("'s") and len(word) > 3:  # "the toy's rubber"
+        word = word[:-2]
     if word.endswith("ly") and len(word) >= 6:
         word = word[:-2]
     for suffix in ("iest", "ier", "est", "ing", "ers", "er", "ed", "es", "s"):
@@ -114,11 +169,18 @@ for _name, _words in WORD_CLASSES.items():
 
 
 def normalise(text: str) -> str:
-    """Lower case, one apostrophe, chat spelling spelled out, narrow-escape idioms as one word."""
+    """Lower case, one apostrophe, chat spelling spelled out, assurances ("it won't break") as
+    "fine", narrow-escape idioms as one word."""
     text = text.lower().replace("\u2019", "'")
+    text = _REPEATS.sub(r"\1\1", text).replace("&", " and ")
     text = _INTERJECTION.sub("oh", text)
     text = _TWO.sub(lambda m: "to" if m.group(1) in FUNCTION_WORDS else "too", text)
-    text = " ".join(_CHAT.get(w, w) for w in text.split(" "))
+    words = text.split(" ")
+    # "ur distance" is "your distance", "ur scared" "you're scared".
+    words = [("your" if w == "ur" and n + 1 < len(words) and "#room" in _classes(words[n + 1])
+              else _CHAT.get(w, w)) for n, w in enumerate(words)]
+    text = " ".join(words)
+    text = _ASSURANCE.sub(" fine ", text)
     return _NARROW.sub(_NARROW_TOKEN, text)
 
 
@@ -154,12 +216,19 @@ class Speller:
         return next(iter(found)) if len(found) == 1 else word
 
 
+def _conjunction(words: list[str], i: int) -> bool:
+    """ "so" joining two clauses ("it won't break so go right by it"), not "so close", "so much"."""
+    nxt = words[i + 1] if i + 1 < len(words) else ""
+    return words[i] == "so" and i > 0 and nxt not in ("much", "many", "that") and not _qualifies(nxt)
+
+
 def _clauses(text: str, correct=None):
     clause: list[str] = []
-    for token in tokens(text):
+    words = tokens(text)
+    for i, token in enumerate(words):
         if correct is not None and token not in FUNCTION_WORDS:
             token = correct(token)
-        if token in ".,;:!?" or token in CLAUSE_BREAKS:
+        if token in ".,;:!?" or token in CLAUSE_BREAKS or _conjunction(words, i):
             if clause:
                 yield clause
             clause = []
@@ -181,16 +250,81 @@ def _qualifies(word: str) -> bool:
     return bool(_classes(word)) or word.endswith(_SO_TARGET_SUFFIXES)
 
 
+# A clause that tells what the robot did or does ("you went so near", "you left a whole metre",
+# "you keep looping far out") is a complaint about it: the user wants the opposite. Its subject
+# is "you", its verb a past or progressive form, and nothing in it asks ("can", "should", ...).
+REPORT_SUBJECTS = frozenset("you you're youre you've".split())
+REPORT_VERBS = frozenset(
+    """went made gave left came got kept keep keeps took drove ran swung flew cut stayed passed
+    did had were was are always still""".split()
+)
+REQUEST_WORDS = frozenset(
+    """can could may might should must need needs have has will would shall ought please want
+    wanted let you'll you'd i'd rather wish prefer if better""".split()
+)
+# The verbs of a report say that it is one, nothing about the direction.
+REPORT_ONLY = frozenset("went made gave came got kept took drove ran swung flew had did".split())
+_REPORT_SKIP = frozenset("really just always still totally completely so all actually literally like".split())
+# An imperative contact verb permits the contact: "skim the vase", "brush past it".
+_IMPERATIVE_LEAD = frozenset("please just go ahead and then ok okay you can".split())
+
+
+_COPULAS = frozenset("is are be it's not isn't aren't that's was were".split())
+_DEMONSTRATIVE = frozenset("that's that this it's it".split())
+
+
+def _is_report(clause: list[str]) -> bool:
+    if REQUEST_WORDS & set(clause):
+        return False
+    # "That's a huge detour", "that was a lot of space": a verdict on a distance kept.
+    if clause[0] in _DEMONSTRATIVE and any("#room" in _classes(w) for w in clause) and (
+            clause[0].endswith("'s") or (len(clause) > 1 and clause[1] in ("was", "is"))):
+        return True
+    for i, word in enumerate(clause):
+        if word not in REPORT_SUBJECTS:
+            continue
+        rest = [w for w in clause[i + 1:i + 5] if w not in _REPORT_SKIP]
+        if word in ("you're", "youre"):  # "you're staying miles away", "you're scared of it"
+            return bool(rest)
+        if rest and (rest[0] in REPORT_VERBS or (rest[0].endswith("ed") and len(rest[0]) > 4)):
+            return True
+    return False
+
+
+def _imperative_contact(clause: list[str]) -> bool:
+    for word in clause:
+        if word in _IMPERATIVE_LEAD:
+            continue
+        return word in _CONTACT and stem(word) == word  # the bare verb
+    return False
+
+
+def _is_verdict(clause: list[str]) -> bool:
+    """Nothing but a verdict on what came before: "kinda silly", "no need", "a bit much"."""
+    words = [w for w in clause if w not in FUNCTION_WORDS]
+    return bool(words) and all(w in VERDICT_WORDS or w in ("no", "not", "isn't", "wasn't") for w in words) \
+        and any(w in VERDICT_WORDS for w in words)
+
+
 def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
     """The prompt's content words (stemmed), each with +1, or -1 where a negation covers it;
     plus the word classes of those words, and ``#contact`` for a complaint about contact.
-    ``correct`` maps a word to its known spelling (a :class:`Speller`)."""
-    out: list[tuple[str, int]] = []
+    ``correct`` maps a word to its known spelling (a :class:`Speller`).
+
+    Per clause: a complaint about contact is one term; excess ("too", "so close", "wasting")
+    flips what is overdone; a report of what the robot did ("you went so near", "you left a
+    whole metre") flips once, as a complaint; a clause that is only a verdict ("..., kinda
+    silly", "..., no need") marks the clause before it as overdone."""
+    clauses = []  # [terms, mode] with mode "contact", "excess", "report" or ""
     for clause in _clauses(text, correct):
+        if clauses and _is_verdict(clause):
+            if clauses[-1][1] in ("", "report"):
+                clauses[-1][1] = "excess"
+            continue
         terms: list[tuple[str, int]] = []
         sign, left, negated, excess = 1, None, False, False
-        permitted = bool(PERMISSIONS & set(clause))
-        complaint = False
+        permitted = bool(PERMISSIONS & set(clause)) or _imperative_contact(clause)
+        complaint = judged = False
         i = 0
         while i < len(clause):
             word = clause[i]
@@ -200,7 +334,7 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
                 continue
             if word == "too" and i == len(clause) - 1:
                 pass  # "... and the toy too": also, not excess
-            elif word == "so" and i + 1 < len(clause) and _qualifies(clause[i + 1]):
+            elif word in INTENSIFIERS and i + 1 < len(clause) and _qualifies(clause[i + 1]):
                 excess = True
             elif word in EXCESS_WORDS:
                 excess = True
@@ -209,16 +343,20 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
                 while j < len(clause) and clause[j] in _APPROVAL_FILLERS:
                     j += 1
                 if j < len(clause) and clause[j] in APPROVALS:
-                    terms.append((f"no {stem(clause[j])}", sign))
+                    terms += [(f"no {stem(clause[j])}", sign), ("#fine", sign)]
                     i = j + 1
                     continue
                 sign, left, negated = -sign, None, True
             elif word in LOCAL_NEGATIONS:
                 sign, left, negated = -sign, LOCAL_SCOPE, True
+                judged = judged or word.startswith(("unnecessar", "needless"))
             elif word == _NARROW_TOKEN or (stem(word) in _CONTACT_STEMS and not (permitted and sign > 0)):
                 complaint = True
             elif stem(word) in _CONTACT_STEMS:  # permitted: "you can brush past it"
                 terms += [(stem(word), sign), ("#near", sign)]
+            elif word in REPORT_ONLY or (word in ("ok", "okay") and i == len(clause) - 1 and i > 0
+                                         and clause[i - 1] not in _COPULAS):
+                pass  # "you went ...", "... ok": says nothing of the direction
             elif word not in FUNCTION_WORDS:
                 terms.append((stem(word), sign))
                 terms += [(c, sign) for c in _classes(word)]
@@ -227,13 +365,25 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
                     if left == 0:
                         sign, left = -sign, None
             i += 1
+        permit = _PERMIT.search(" ".join(clause))
+        if permit is not None and not complaint:
+            before = " ".join(clause)[: permit.start()].split()
+            permit_sign = -1 if any(w in CLAUSE_NEGATIONS or w.endswith("n't") for w in before) else 1
         if complaint:
             # The clause tells of contact that happened or must not: its other words describe
             # the event ("you cut it fine *near* the vase"), not the wish.
-            terms = [(CONTACT, 1)]
+            clauses.append([[(CONTACT, 1)], "contact"])
         elif excess and not negated:
-            terms = [(t, -s) for t, s in terms]
-        out += terms
+            clauses.append([terms, "excess"])
+        elif not excess and not judged and _is_report(clause):
+            clauses.append([terms, "report"])
+        else:
+            clauses.append([terms, ""])
+        if permit is not None and not complaint:  # after the flips: "you can stop being so careful"
+            clauses.append([[(PERMIT, permit_sign)], ""])
+    out: list[tuple[str, int]] = []
+    for terms, mode in clauses:
+        out += [(t, -s) for t, s in terms] if mode in ("excess", "report") else terms
     return out
 
 

@@ -17,7 +17,7 @@ from typing import Callable, Sequence
 from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, stem, tokens
 
 CONNECTIVES = frozenset(
-    "but and while whereas though although however yet plus or nor also except instead".split()
+    "but and while whereas though although however yet plus or nor except instead when because since".split()
 )
 MENTION_SHARE = 0.6
 """A mention word is in at least this share of its group's examples ..."""
@@ -43,6 +43,12 @@ def mention_words(texts: Sequence[str], groups: Sequence[int], speller=None) -> 
 
 
 COMPARATIVES = {"more": 1, "less": -1, "fewer": -1}
+ECHOES = frozenset("both too either neither nor well then same goes likewise ditto also applies".split())
+"""Words of a part that only says "the same for this one" ("the toy too", "same goes for the
+vase", "and neither does the toy")."""
+ALL_OF_THEM = frozenset("both them all each either".split())
+"""A clause with one of these and no object of its own speaks of every part ("..., go wider
+round both of them")."""
 """A part that says only one of these (besides the words of the part before it) is elliptic:
 "the toy needs more room; the vase needs less"."""
 
@@ -53,6 +59,9 @@ class Part:
     text: str
     bare: bool
     """It says nothing but the object ("... and the toy")."""
+    echo: bool = False
+    """It says "the same" of its object ("also the toy, ...", "same goes for the vase"): where its
+    own words name no direction, it takes its neighbour's."""
     relation: int | None = None
     """For an elliptic part: +1 when it says what the part before it said, -1 the opposite
     ("less" after "more"), 0 when it cannot be told."""
@@ -90,8 +99,11 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
         return []
     runs: list[tuple[frozenset[int], list[list[str]]]] = []
     pending: list[list[str]] = []  # clauses before the first named object
+    shared: list[list[str]] = []  # clauses about all of them
     for clause, groups in zip(clauses, named):
-        if not groups:
+        if not groups and ALL_OF_THEM & set(clause):
+            shared.append(clause)
+        elif not groups:
             if runs:
                 runs[-1][1].append(clause)
             else:
@@ -104,16 +116,21 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
     parts: list[Part] = []
     previous: set[str] = set()
     for groups, run in runs:
+        run = run + shared
         words = [w for c in run for w in c]
         content = [w for w in words if w not in FUNCTION_WORDS and stem(w) not in word_group
-                   and w not in ("both", "too", "either", "well", "then")]
+                   and w not in ECHOES]
         relation = None
         said = [w for w in content if w not in previous]
-        if parts and said and all(w in COMPARATIVES for w in said):
+        if parts and content and not said and COMPARATIVES.keys() & set(content):
+            relation = 1  # it repeats the part before: "less room for the toy, less for the vase"
+        elif parts and said and all(w in COMPARATIVES for w in said):
             before = {COMPARATIVES[w] for w in previous if w in COMPARATIVES}
             mine = {COMPARATIVES[w] for w in said}
             relation = (1 if before == mine else -1) if len(before) == 1 and len(mine) == 1 else 0
         # Clauses stay clauses: a negation in one does not reach into the next.
-        parts.append(Part(groups, ", ".join(" ".join(c) for c in run), bare=not content, relation=relation))
+        echo = bool(ECHOES & set(words)) and not shared
+        parts.append(Part(groups, ", ".join(" ".join(c) for c in run), bare=not content, echo=echo,
+                          relation=relation))
         previous = set(content)
     return parts
