@@ -70,6 +70,12 @@ _CHAT = {
     "thats": "that's", "im": "i'm", "gonna": "going to", "wanna": "want to", "n": "and", "&": "and",
     "cuz": "because", "coz": "because", "bc": "because", "thru": "through", "abt": "about",
 }
+# "your way to careful": "you're way too careful".
+_YOU_ARE = re.compile(r"\byour ((way|so|really|very) (?=too |to )|(too|being|always|still|scared|afraid|going)\b)")
+_TOO = re.compile(
+    r"\b(way|are|is|was|were|be|being|you're|youre|it's|its|so) to (?=(close|closer|near|far|careful|carefull"
+    r"|cautious|tight|wide|big|much|slow|nervous|scared|timid|\w+(ly|ful|full|ous))\b)"
+)
 _REPEATS = re.compile(r"([a-z])\1{2,}")  # "sooo", "tooooo", "pleeease"
 _TWO = re.compile(r"\b2\b(?=\s+(\w+))")
 
@@ -115,6 +121,7 @@ _ASSURANCE = re.compile(
     r"|can take (a |the )?(hit|bump|knock|knocks|bumps))\b"
 )
 _NARROW_TOKEN = "narrowescape"
+_ASSURED = "assuredfine"
 # "Oh no, you nearly hit it": an exclamation, not a negation.
 _INTERJECTION = re.compile(r"\b(oh|uh|ah) no\b")
 # Word classes: a word the examples never use still counts through its class ("room" with
@@ -132,10 +139,14 @@ WORD_CLASSES = {
     "#big": "huge giant massive enormous big large vast whole loads lots tons miles mile metre meter yards",
     # Words that say the object can take it ("it's fine", "it's rubber", "no problem").
     "#fine": """fine ok okay alright sturdy solid tough robust durable unbreakable indestructible
-        cheap harmless soft plastic rubber foam stone metal steel wooden wood concrete iron""",
+        cheap harmless soft plastic rubber foam stone metal steel wooden wood concrete iron chill relax
+        relaxed calm""",
 }
 # "so close", "so careful", "such a huge gap": excess when "so" qualifies a word of a class.
 _SO_TARGET_SUFFIXES = ("ly", "ful", "ous")
+
+
+_KEEP_E = frozenset({"huge"})  # not "hug"
 
 
 def stem(word: str) -> str:
@@ -153,7 +164,7 @@ def stem(word: str) -> str:
             rest = rest[:-1]
         word = rest
         break
-    if word.endswith("e") and len(word) >= 4:
+    if word.endswith("e") and len(word) >= 4 and word not in _KEEP_E:
         word = word[:-1]
     return word
 
@@ -161,9 +172,11 @@ def stem(word: str) -> str:
 _CONTACT = frozenset(_CONTACT_WORDS)
 _CONTACT_STEMS = frozenset(stem(w) for w in _CONTACT_WORDS)
 _CLASS_OF: dict[str, list[str]] = {}
+_LISTED = {w for ws in WORD_CLASSES.values() for w in ws.split()}
 for _name, _words in WORD_CLASSES.items():
     for _w in _words.split():
-        for _key in {_w, stem(_w)}:
+        # A stem that is a listed word of its own is that word ("huge" does not make "hug" big).
+        for _key in {_w} | ({stem(_w)} - (_LISTED - {_w})):
             if _name not in _CLASS_OF.setdefault(_key, []):
                 _CLASS_OF[_key].append(_name)
 
@@ -179,8 +192,9 @@ def normalise(text: str) -> str:
     # "ur distance" is "your distance", "ur scared" "you're scared".
     words = [("your" if w == "ur" and n + 1 < len(words) and "#room" in _classes(words[n + 1])
               else _CHAT.get(w, w)) for n, w in enumerate(words)]
-    text = " ".join(words)
-    text = _ASSURANCE.sub(" fine ", text)
+    text = _TOO.sub(r"\1 too ", _YOU_ARE.sub(r"you're \1", " ".join(words)))
+    text = re.sub(r"too +", "too ", text)
+    text = _ASSURANCE.sub(f" {_ASSURED} ", text)
     return _NARROW.sub(_NARROW_TOKEN, text)
 
 
@@ -216,10 +230,14 @@ class Speller:
         return next(iter(found)) if len(found) == 1 else word
 
 
-def _conjunction(words: list[str], i: int) -> bool:
-    """ "so" joining two clauses ("it won't break so go right by it"), not "so close", "so much"."""
-    nxt = words[i + 1] if i + 1 < len(words) else ""
-    return words[i] == "so" and i > 0 and nxt not in ("much", "many", "that") and not _qualifies(nxt)
+def _conjunction(words: list[str], i: int, clause: list[str]) -> bool:
+    """ "so" joining two clauses ("it won't break so go right by it"), not "so close", "so much",
+    "not so fast": a clause with a content word before it, two words after it."""
+    if words[i] != "so" or i + 2 >= len(words):
+        return False
+    nxt = words[i + 1]
+    return (nxt not in ("much", "many", "that") and not _qualifies(nxt) and words[i + 2] not in ".,;:!?"
+            and any(w not in FUNCTION_WORDS and w not in CLAUSE_NEGATIONS for w in clause))
 
 
 def _clauses(text: str, correct=None):
@@ -228,7 +246,7 @@ def _clauses(text: str, correct=None):
     for i, token in enumerate(words):
         if correct is not None and token not in FUNCTION_WORDS:
             token = correct(token)
-        if token in ".,;:!?" or token in CLAUSE_BREAKS or _conjunction(words, i):
+        if token in ".,;:!?" or token in CLAUSE_BREAKS or _conjunction(words, i, clause):
             if clause:
                 yield clause
             clause = []
@@ -246,7 +264,17 @@ def _classes(word: str) -> list[str]:
     return [] if word == root + "e" else _CLASS_OF.get(root, [])
 
 
+_NOT_GRADABLE = frozenset(
+    """cut approach hug tighten avoid dodge evade steer mind watch fear care worry fuss tiptoe swerve
+    swing loop circle detour pass past back off clear room space gap berth margin distance buffer
+    leeway spacing clearance""".split()
+)
+
+
 def _qualifies(word: str) -> bool:
+    """A word "so" or "that" can intensify: "so close", "that careful", "so slowly"."""
+    if word in _NOT_GRADABLE or stem(word) in _NOT_GRADABLE:
+        return False
     return bool(_classes(word)) or word.endswith(_SO_TARGET_SUFFIXES)
 
 
@@ -269,6 +297,7 @@ _REPORT_SKIP = frozenset("really just always still totally completely so all act
 _IMPERATIVE_LEAD = frozenset("please just go ahead and then ok okay you can".split())
 
 
+_HABITUAL = frozenset("always keep keeps kept constantly still never".split())
 _COPULAS = frozenset("is are be it's not isn't aren't that's was were".split())
 _DEMONSTRATIVE = frozenset("that's that this it's it".split())
 
@@ -283,6 +312,8 @@ def _is_report(clause: list[str]) -> bool:
     for i, word in enumerate(clause):
         if word not in REPORT_SUBJECTS:
             continue
+        if i + 1 < len(clause) and clause[i + 1] in _HABITUAL:  # "you always take this massive swing"
+            return True
         rest = [w for w in clause[i + 1:i + 5] if w not in _REPORT_SKIP]
         if word in ("you're", "youre"):  # "you're staying miles away", "you're scared of it"
             return bool(rest)
@@ -324,7 +355,7 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
         terms: list[tuple[str, int]] = []
         sign, left, negated, excess = 1, None, False, False
         permitted = bool(PERMISSIONS & set(clause)) or _imperative_contact(clause)
-        complaint = judged = False
+        complaint = judged = assured = False
         i = 0
         while i < len(clause):
             word = clause[i]
@@ -354,6 +385,8 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
                 complaint = True
             elif stem(word) in _CONTACT_STEMS:  # permitted: "you can brush past it"
                 terms += [(stem(word), sign), ("#near", sign)]
+            elif word == _ASSURED:
+                assured = True
             elif word in REPORT_ONLY or (word in ("ok", "okay") and i == len(clause) - 1 and i > 0
                                          and clause[i - 1] not in _COPULAS):
                 pass  # "you went ...", "... ok": says nothing of the direction
@@ -381,6 +414,8 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
             clauses.append([terms, ""])
         if permit is not None and not complaint:  # after the flips: "you can stop being so careful"
             clauses.append([[(PERMIT, permit_sign)], ""])
+        if assured:  # "it won't break": said of the object, whatever the clause says of the robot
+            clauses.append([[("#fine", 1)], ""])
     out: list[tuple[str, int]] = []
     for terms, mode in clauses:
         out += [(t, -s) for t, s in terms] if mode in ("excess", "report") else terms
