@@ -51,19 +51,33 @@ class IntentSpec(BaseModel):
 class IntentFile(BaseModel):
     model_config = ConfigDict(extra="forbid")
     intents: dict[str, IntentSpec]
+    out_of_scope: list[str] = Field(
+        default_factory=list,
+        description="Things people say in this setting that move no parameter (\"what colour is "
+        "the vase?\", \"turn left at the junction\"): learned extractors must reject them.",
+    )
 
 
-def load_intents(path: Path, parameters: Sequence[str] = ()) -> list[IntentSpec]:
-    """Read and check an intents file; with ``parameters``, every marker must name only those."""
+def _read_intent_file(path: Path) -> tuple[IntentFile, RawConfig]:
     data, locations = read_yaml(path)
     raw = RawConfig(data if isinstance(data, dict) else {}, locations, [path])
     if not isinstance(data, dict) or "intents" not in data:
         # Its keys are not listed: the file may be anything (a secret, another program's file).
         raise ConfigError(Problem("not an intents file (expected a mapping with 'intents')", str(path), 1))
     try:
-        parsed = IntentFile.model_validate(data)
+        return IntentFile.model_validate(data), raw
     except ValidationError as exc:
         raise ConfigError(problems_from(exc, raw)) from None
+
+
+def load_out_of_scope(path: Path) -> list[str]:
+    """The intents file's ``out_of_scope`` prompts (empty when it lists none)."""
+    return [t.strip() for t in _read_intent_file(path)[0].out_of_scope if t.strip()]
+
+
+def load_intents(path: Path, parameters: Sequence[str] = ()) -> list[IntentSpec]:
+    """Read and check an intents file; with ``parameters``, every marker must name only those."""
+    parsed, raw = _read_intent_file(path)
     out = []
     problems = []
     for name, spec in parsed.intents.items():

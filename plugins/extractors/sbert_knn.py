@@ -33,7 +33,7 @@ from pydantic import Field
 from chatmpc_core.fields import ConfigPath
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
 from chatmpc_core.errors import ComponentError
-from chatmpc_core.intents import combine, direction_question, load_intents, understood
+from chatmpc_core.intents import combine, direction_question, load_intents, load_out_of_scope, understood
 from chatmpc_plugins.extractors import embedding
 from chatmpc_plugins.extractors.embedding import (  # noqa: F401  (the plugin's public names)
     DEFAULT_MODEL,
@@ -136,6 +136,7 @@ class SbertKnnExtractor(IntentExtractor):
                 f"{path}: intent(s) {', '.join(missing)} have no examples to learn from", "intents"
             )
         none_texts = self._out_of_scope_texts(params, context)
+        own_none = load_out_of_scope(path)  # the intents file's own: never dropped below
         self.embedder = embedder or load_embedder(params, context)
         folder = context.resolve(params.cache_dir) if params.cache_dir else default_cache_dir()
         cache = EmbeddingCache(folder if params.cache else None)
@@ -149,6 +150,9 @@ class SbertKnnExtractor(IntentExtractor):
             keep = (none_vectors @ embeddings.T).max(axis=1) < self.NONE_OVERLAP
             none_texts = [t for t, k in zip(none_texts, keep) if k]
             none_vectors = none_vectors[keep]
+        if own_none:
+            none_texts = none_texts + own_none
+            none_vectors = np.vstack([none_vectors.reshape(-1, embeddings.shape[1]), cache.get(self.embedder, own_none)])
         self.examples = embeddings
         none_vectors = none_vectors.reshape(-1, embeddings.shape[1])
         words = getattr(self.embedder, "dictionary", None)  # a test's stand-in may have none

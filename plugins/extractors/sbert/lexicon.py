@@ -59,7 +59,7 @@ FUNCTION_WORDS = frozenset(
     was were that this these those please can could would will with about for from by on in at
     and so or there there's it's i'm do does did have has had get go just bit little very much
     some any up as one then now next time really nearly almost practically basically kinda sorta
-    like literally honestly actually way around round by""".split()
+    like literally honestly actually way around round by um uh er erm hmm yeah yep ah oh""".split()
 )
 _TOKEN = re.compile(r"[a-z]+(?:'[a-z]+)?|[.,;:!?]")
 
@@ -117,7 +117,7 @@ _ASSURANCE = re.compile(
     r"|(won't|wont|will not|isn't going to|is not going to|not going to|doesn't|doesnt|does not|never"
     r"|(?<!you )(can't|cant|cannot|can not))( ever)? (break|crack|shatter|chip|smash|tip over|tip"
     r"|fall over|fall|topple|get hurt|get damaged|get broken|be hurt|be damaged|be broken|mind|bite|matter)"
-    r"|(it's|its|it is|that's|that is|they're|theyre|they are|is)( only| just| merely)( a| an| some)?"
+    r"|(it's|its|it is|that's|that is|they're|theyre|they are|is|'s)( only| just| merely)( a| an| some)?"
     r"|can take (a |the )?(hit|bump|knock|knocks|bumps))\b"
 )
 _NARROW_TOKEN = "narrowescape"
@@ -267,7 +267,7 @@ def _classes(word: str) -> list[str]:
 _NOT_GRADABLE = frozenset(
     """cut approach hug tighten avoid dodge evade steer mind watch fear care worry fuss tiptoe swerve
     swing loop circle detour pass past back off clear room space gap berth margin distance buffer
-    leeway spacing clearance""".split()
+    leeway spacing clearance loads lots tons miles mile metre meter yards whole""".split()
 )
 
 
@@ -302,9 +302,16 @@ _COPULAS = frozenset("is are be it's not isn't aren't that's was were".split())
 _DEMONSTRATIVE = frozenset("that's that this it's it".split())
 
 
+_PAST_LEAD = REPORT_ONLY | {"passed", "stayed", "kept", "swerved", "squashed"}
+
+
 def _is_report(clause: list[str]) -> bool:
-    if REQUEST_WORDS & set(clause):
+    # Not a wish, and not of what the robot does to the speaker ("you're frightening me").
+    if REQUEST_WORDS & set(clause) or {"me", "us"} & set(clause):
         return False
+    lead = [w for w in clause if w not in ("then", "and", "also", "just", "oh")][:1]
+    if lead and (lead[0] in _PAST_LEAD or (lead[0].endswith("ed") and len(lead[0]) > 4)):
+        return True  # "..., and then gave the vase a huge gap": the subject said before
     # "That's a huge detour", "that was a lot of space": a verdict on a distance kept.
     if clause[0] in _DEMONSTRATIVE and any("#room" in _classes(w) for w in clause) and (
             clause[0].endswith("'s") or (len(clause) > 1 and clause[1] in ("was", "is"))):

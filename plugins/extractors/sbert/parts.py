@@ -46,7 +46,7 @@ COMPARATIVES = {"more": 1, "less": -1, "fewer": -1}
 ECHOES = frozenset("both too either neither nor well then same goes likewise ditto also applies".split())
 """Words of a part that only says "the same for this one" ("the toy too", "same goes for the
 vase", "and neither does the toy")."""
-ALL_OF_THEM = frozenset("both them all each either".split())
+ALL_OF_THEM = frozenset("both them all each either two".split())
 """A clause with one of these and no object of its own speaks of every part ("..., go wider
 round both of them")."""
 """A part that says only one of these (besides the words of the part before it) is elliptic:
