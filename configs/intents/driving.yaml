@@ -46,6 +46,17 @@ intents:
       - There's something on the left side of the road in front of us.
       - Heads up, left front!
       - A branch is lying ahead on our left.
+      # Scene reports as people give them: rambling, terse, with fillers.
+      - Cyclist front left, give him room.
+      - A lorry is parked half in the lane up ahead on the left.
+      - Some kids are playing near the road ahead on the left side.
+      - There's a dog wandering about on the left just in front of us.
+      - Heads up, roadworks coming up on the left.
+      - A car door just opened ahead on the left.
+      - Oh no, a woman with a pram is stepping out on the left up ahead.
+      - So there's like a fallen bin on the left a bit further up.
+      - Pothole, left side, coming up.
+      - A deer by the road ahead on our left.
     patterns:
       - "\\bleft\\b"
   obstacle_right_front:
@@ -89,6 +100,17 @@ intents:
       - There's something on the right side of the road in front of us.
       - Heads up, right front!
       - A branch is lying ahead on our right.
+      # Scene reports as people give them: rambling, terse, with fillers.
+      - Cyclist front right, give him room.
+      - A lorry is parked half in the lane up ahead on the right.
+      - Some kids are playing near the road ahead on the right side.
+      - There's a dog wandering about on the right just in front of us.
+      - Heads up, roadworks coming up on the right.
+      - A car door just opened ahead on the right.
+      - Oh no, a man is stepping off the kerb on the right up ahead.
+      - So there's like a fallen bin on the right a bit further up.
+      - Pothole, right side, coming up.
+      - A deer by the road ahead on our right.
     patterns:
       - "\\bright\\b(?!\\s+(in\\s+front|ahead|there|now|away)\\b)"
   obstacle_front:
@@ -135,6 +157,45 @@ intents:
       - There's something in the middle of the road ahead.
       - Heads up, straight ahead!
       - A branch is lying right in front of the car.
+      # Scene reports as people give them: rambling, terse, with fillers.
+      - The car in front has stopped dead.
+      - Broken-down lorry dead ahead.
+      - There's a dog in our lane just ahead.
+      - Somebody is crossing the road right in front of us.
+      - A ladder is lying in our path.
+      - The traffic ahead has come to a standstill.
+      - Oh no, a kid just ran out in front of us.
+      - So there's like a big box in the middle of the lane up ahead.
+      - Pothole straight ahead, coming up.
+      - A deer is standing in the road directly ahead.
     patterns:
       - "\\b(front|frontal|ahead|straight)\\b"
       - "\\b(obstacle|blocked|blocking|something in the (way|road))\\b"
+
+# What drivers say that reports no obstacle: manoeuvres, directions, the car, the trip. The
+# learned extractors reject these (they name left and right too).
+out_of_scope:
+  - Turn left at the next junction.
+  - Take the second right after the lights.
+  - Move over into the left lane.
+  - Change to the right lane when you can.
+  - Overtake the car on the right.
+  - Merge left after the bridge.
+  - Park on the left side of the street.
+  - Pull over on the right, please.
+  - Keep right at the fork.
+  - Take the exit on the left.
+  - Which way is the motorway?
+  - How far is it to the next town?
+  - Are we nearly there?
+  - Put the radio on.
+  - Turn the heating up.
+  - Open the window on my side.
+  - Is there a petrol station on this road?
+  - Can you speed up a bit?
+  - What's the speed limit on this road?
+  - Indicate left, please.
+  - Use the left lane for the airport.
+  - The right lane is for turning.
+  - Stay in this lane.
+  - Follow the signs for the city centre.

@@ -274,3 +274,31 @@ intents:
       - "\\b(you'?ll|you will|going to|gonna|about to)\\s+(hit|knock|crash|bump|run|smash|break)\\b[^.]*\\btoy\\b"
       - "\\b(was|were|got|came|went|is|are|you'?re|that'?s|it'?s) ((really|very|so|way|too|dangerously|pretty|awfully|quite|a bit|rather|uncomfortably) )*(close|near)\\b[^.]*\\btoy\\b"
       - "\\bnear miss\\b[^.]*\\btoy\\b"
+
+# What people say about the room and its objects that asks for no change of distance. The
+# learned extractors reject these although they name the vase or the toy.
+out_of_scope:
+  - What colour is the vase?
+  - Where did the vase come from?
+  - Is the vase new?
+  - How old is that vase?
+  - Put some flowers in the vase.
+  - Is there water in the vase?
+  - Take a picture of the vase.
+  - Can you clean the vase?
+  - Pick up the toy.
+  - Bring me the toy.
+  - Whose toy is that?
+  - Is that toy new?
+  - What kind of toy is it?
+  - Put the toy back in the box.
+  - Do you like the toy?
+  - How much did the vase cost?
+  - The vase was a present from my aunt.
+  - My son got that toy for his birthday.
+  - Where is the toy?
+  - Can you see the vase?
+  - What shape is the vase?
+  - Is the toy broken already?
+  - Tidy up the toys later.
+  - Count the toys in the room.

@@ -91,6 +91,12 @@ class SbertKnnParams(Params):
         description="Ask back instead of guessing when a parameter's two directions are closer "
         "than this (difference of their shares of the probability).",
     )
+    in_scope_evidence: float = Field(
+        2.0, ge=0,
+        description="A prompt that names one object of a pair of opposite intents and whose words "
+        "say a direction this strongly (the direction model's summed word weights) is in scope, "
+        "whatever the none class says (\"you nearly squished my toy!!!\"); 0 turns this off.",
+    )
     cache: bool = Field(True, description="Keep the examples' embeddings on disk between runs.")
     cache_dir: Path | None = Field(
         None,
@@ -195,6 +201,7 @@ class SbertKnnExtractor(IntentExtractor):
             torn = self._contradiction(prompt)
             if torn is not None:
                 return self._ask(prompt, torn, {}, float(p.max()))
+            p, p_none = self._speaks_of_one(prompt, e, p, p_none)
         order = np.argsort(-p)
         best = int(order[0])
         confidence = float(p[best])
@@ -210,6 +217,22 @@ class SbertKnnExtractor(IntentExtractor):
         if p_none >= confidence or confidence < self.params.min_confidence or confidence - second < self.params.min_margin:
             return Intent.not_understood(prompt, confidence)
         return understood(self.intents[best], prompt, confidence)
+
+    def _speaks_of_one(self, prompt: str, e: np.ndarray, p: np.ndarray, p_none: float):
+        """The scores, with the prompt given to the one pair it names when its words say a
+        direction clearly (``in_scope_evidence``): the none class knows "what colour is the
+        vase?", not every complaint ("you nearly squished my toy!!!")."""
+        clf, threshold = self.classifier, self.params.in_scope_evidence
+        if threshold <= 0:
+            return p, p_none
+        named = list(naming_clauses(prompt, self.mentions, clf.vocab.speller))
+        if len(named) != 1 or named[0] not in clf.pairs or clf.evidence(prompt, named[0]) < threshold:
+            return p, p_none
+        up, down = clf.pairs[named[0]]
+        p_up = clf.up(prompt, e, named[0])
+        p = np.zeros_like(p)
+        p[up], p[down] = p_up, 1.0 - p_up
+        return p, 0.0
 
     def _contradiction(self, prompt: str):
         """The intent of a parameter that two clauses move both ways ("keep away from the vase,
@@ -238,7 +261,10 @@ class SbertKnnExtractor(IntentExtractor):
         clf = self.classifier
         mentioned = sorted({g for part in parts for g in part.groups})
         group_p = {g: float(p[clf.group_of == g].sum()) for g in mentioned}
-        if p_none >= max(group_p.values()) + sum(group_p.values()) - max(group_p.values()) or p_none >= 0.5:
+        speaks = self.params.in_scope_evidence > 0 and all(
+            g in clf.pairs and clf.evidence(part.text, g) >= self.params.in_scope_evidence
+            for part in parts if not part.bare and part.relation is None for g in part.groups)
+        if not speaks and (p_none >= sum(group_p.values()) or p_none >= 0.5):
             return Intent.not_understood(prompt, float(max(group_p.values())))
         # The direction of each part about a pair; a bare part ("... and the toy") takes that of
         # the nearest part before it that says something, else after it.
