@@ -241,13 +241,18 @@ def pick_option(clarification: Clarification, reply: str) -> Option | None:
 
 
 def combine(
-    prompt: str, matched: Sequence[IntentSpec], intents: Sequence[IntentSpec], confidence: float
+    prompt: str, matched: Sequence[IntentSpec], intents: Sequence[IntentSpec], confidence: float,
+    yielding: bool = True,
 ) -> Intent:
     """The answer for a prompt that means every one of ``matched`` (one per clause or object):
-    their markers together, or a question when two of them move one parameter both ways."""
+    their markers together, or a question when two of them move one parameter both ways.
+    ``yielding``: an intent gives way to those in its ``yields_to`` (one clause meaning both, "ahead,
+    on the left"); False where each was found in a clause of its own ("a bus ahead, and a bike
+    on the left")."""
     unique = list({i.name: i for i in matched}.values())
     names = {i.name for i in unique}
-    unique = [i for i in unique if not names & set(i.yields_to)]
+    if yielding:
+        unique = [i for i in unique if not names & set(i.yields_to)]
     if not unique:
         return Intent.not_understood(prompt, confidence)
     if len(unique) == 1:

@@ -45,7 +45,8 @@ from chatmpc_plugins.extractors.embedding import (  # noqa: F401  (the plugin's 
 )
 from chatmpc_plugins.extractors.sbert.classifiers import Classifier, Factored, FlatLogReg, Knn, TrainingSet
 from chatmpc_plugins.extractors.sbert.lexicon import signed_terms, stem, word_pairs  # noqa: F401
-from chatmpc_plugins.extractors.sbert.parts import naming_clauses, split
+from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS
+from chatmpc_plugins.extractors.sbert.parts import naming_clauses, report_clauses, split
 
 DATA = Path(__file__).parent / "sbert" / "data"
 
@@ -65,7 +66,10 @@ class SbertKnnParams(Params):
     )
     k: int = Field(5, ge=1, description="Neighbours voting in the knn classifier.")
     out_of_scope: bool = Field(
-        True, description="Learn a 'none' class from everyday requests the controller cannot act on."
+        True,
+        description="Learn a 'none' class from everyday requests the controller cannot act on: "
+        "the built-in list and the intents file's own `out_of_scope` (false drops both; "
+        "`out_of_scope_examples` still adds yours).",
     )
     out_of_scope_examples: ConfigPath | None = Field(
         None, description="More out-of-scope prompts, one per line (relative to the config file)."
@@ -73,6 +77,13 @@ class SbertKnnParams(Params):
     min_similarity: float = Field(
         0.35, ge=-1, le=1,
         description="Reject a prompt whose cosine similarity to every example is below this.",
+    )
+    max_none: float = Field(
+        0.7, ge=0, le=1,
+        description="Factored classifier, intents that are no opposite pair (places): reject when "
+        "the out-of-scope class's probability is at least this, else judge the intents' "
+        "probabilities among themselves (0.7: the out-of-scope prompts of the evaluation sets "
+        "sit above 0.9, the in-scope ones below 0.55).",
     )
     min_confidence: float = Field(
         0.5, ge=0, le=1, description="Reject when the chosen intent's probability is below this."
@@ -142,14 +153,16 @@ class SbertKnnExtractor(IntentExtractor):
                 f"{path}: intent(s) {', '.join(missing)} have no examples to learn from", "intents"
             )
         none_texts = self._out_of_scope_texts(params, context)
-        own_none = load_out_of_scope(path)  # the intents file's own: never dropped below
+        own_none = load_out_of_scope(path) if params.out_of_scope else []  # never dropped below
         self.embedder = embedder or load_embedder(params, context)
         folder = context.resolve(params.cache_dir) if params.cache_dir else default_cache_dir()
         cache = EmbeddingCache(folder if params.cache else None)
         texts = [x for i in self.intents for x in i.examples]
         labels = np.array([n for n, i in enumerate(self.intents) for _ in i.examples])
-        vectors = cache.get(self.embedder, texts + none_texts)
-        embeddings, none_vectors = vectors[: len(texts)], vectors[len(texts):]
+        vectors = cache.get(self.embedder, texts + none_texts + own_none)
+        embeddings = vectors[: len(texts)]
+        none_vectors = vectors[len(texts): len(texts) + len(none_texts)]
+        own_vectors = vectors[len(texts) + len(none_texts):]
         if len(none_texts):
             # Everyday requests that an intent file covers (a speed intent, say) must not be
             # learned as out of scope.
@@ -158,7 +171,7 @@ class SbertKnnExtractor(IntentExtractor):
             none_vectors = none_vectors[keep]
         if own_none:
             none_texts = none_texts + own_none
-            none_vectors = np.vstack([none_vectors.reshape(-1, embeddings.shape[1]), cache.get(self.embedder, own_none)])
+            none_vectors = np.vstack([none_vectors.reshape(-1, embeddings.shape[1]), own_vectors])
         self.examples = embeddings
         none_vectors = none_vectors.reshape(-1, embeddings.shape[1])
         words = getattr(self.embedder, "dictionary", None)  # a test's stand-in may have none
@@ -201,6 +214,9 @@ class SbertKnnExtractor(IntentExtractor):
             torn = self._contradiction(prompt)
             if torn is not None:
                 return self._ask(prompt, torn, {}, float(p.max()))
+            named = list(naming_clauses(prompt, self.mentions, self.classifier.vocab.speller))
+            if len(named) == 1 and named[0] in self.classifier.pairs and self.classifier.says_nothing(prompt):
+                return self._ask(prompt, self.intents[self.classifier.pairs[named[0]][0]], {}, float(p.max()))  # "The vase."
             p, p_none = self._speaks_of_one(prompt, e, p, p_none)
         order = np.argsort(-p)
         best = int(order[0])
@@ -214,9 +230,45 @@ class SbertKnnExtractor(IntentExtractor):
                 if (abs(p[pair[0]] - p[pair[1]]) / group_p < self.params.ask_margin
                         or self.classifier.says_nothing(prompt)):
                     return self._ask(prompt, self.intents[best], {}, group_p)
-        if p_none >= confidence or confidence < self.params.min_confidence or confidence - second < self.params.min_margin:
+        if pair is None and isinstance(self.classifier, Factored):
+            # Intents that are no opposite pair (places of an obstacle): in scope or not first,
+            # then which intent among those in scope; a report may share out its probability
+            # between two places and still be no everyday request.
+            if p_none >= self.params.max_none:
+                return Intent.not_understood(prompt, confidence)
+            confidence, second = confidence / (1.0 - p_none), second / (1.0 - p_none)
+            # Torn between places, it may report both ("a ladder straight in front and a chap on
+            # a bike up ahead to the left").
+            several = self._several_reports(prompt) if self.mentions is not None else None
+            if several is not None:
+                return several
+        elif p_none >= confidence:
+            return Intent.not_understood(prompt, confidence)
+        if confidence < self.params.min_confidence or confidence - second < self.params.min_margin:
             return Intent.not_understood(prompt, confidence)
         return understood(self.intents[best], prompt, confidence)
+
+    def _several_reports(self, prompt: str) -> Intent | None:
+        """Reports of things at several places in one prompt ("a truck dead ahead, and a jogger
+        on the left"), for intents that are no opposite pair: each clause that tells of
+        something of its own (a word besides the places the examples name) is classified alone;
+        two or more places found → all of them (one forward pass for the clauses)."""
+        clf = self.classifier
+        clauses = [c for c in report_clauses(prompt) if set(c.split()) - clf.place_words - FUNCTION_WORDS]
+        if len(clauses) < 2:
+            return None
+        found: dict[int, tuple[int, float]] = {}
+        for text, v in zip(clauses, self.embedder.encode(clauses)):
+            if float((self.examples @ v).max()) < self.params.min_similarity:
+                continue
+            q, q_none = clf.scores(text, v)
+            i = int(np.argmax(q))
+            if q[i] >= self.params.min_confidence and q_none < q[i] and self._pair_of(i) is None:
+                found.setdefault(int(clf.group_of[i]), (i, float(q[i])))
+        if len(found) < 2:
+            return None
+        matched = [self.intents[i] for i, _ in found.values()]
+        return combine(prompt, matched, self.intents, min(c for _, c in found.values()), yielding=False)
 
     def _speaks_of_one(self, prompt: str, e: np.ndarray, p: np.ndarray, p_none: float):
         """The scores, with the prompt given to the one pair it names when its words say a

@@ -9,7 +9,7 @@ from typing import Protocol
 import numpy as np
 
 from chatmpc_core.intents import IntentSpec
-from chatmpc_plugins.extractors.sbert.lexicon import Vocabulary
+from chatmpc_plugins.extractors.sbert.lexicon import Vocabulary, stem, tokens
 from chatmpc_plugins.extractors.sbert.parts import mention_words
 
 
@@ -91,6 +91,17 @@ class Factored:
         # The words naming a group's object say which object, not which way: left out of the
         # direction, so a part of a prompt is judged by what it says about its object.
         self.mentions = mention_words(data.texts, example_group.tolist())
+        mention_stems = frozenset().union(*self.mentions.values())
+        # Words that say where, in any group: in at least a fifth of its examples ("left",
+        # "front", "ahead"). A clause of nothing else reports no thing of its own.
+        self.place_words = frozenset(
+            w for g in set(example_group.tolist())
+            for w in {w for t, h in zip(data.texts, example_group) if h == g for w in tokens(t) if w.isalpha()}
+            if sum(w in tokens(t) for t, h in zip(data.texts, example_group) if h == g)
+            >= 0.2 * int((example_group == g).sum())
+        )
+        self.vocab.speller.anchors = frozenset(
+            w for t in data.texts for w in tokens(t) if w.isalpha() and stem(w) in mention_stems)
         self._object_words = frozenset().union(*self.mentions.values()) if self.DROP_OBJECT_WORDS else frozenset()
 
         X = np.vstack([

@@ -223,9 +223,18 @@ class Speller:
     def _deletes(word: str) -> set[str]:
         return {word, *(word[:i] + word[i + 1:] for i in range(len(word)))}
 
+    anchors: frozenset[str] = frozenset()
+    """Words that name an object ("left", "vase"): a shorter misspelling of one of them is met
+    too ("lef", "vse"), as long as it is no word of the dictionary."""
+
     def __call__(self, word: str) -> str:
-        if word in self.known or word in self.dictionary or len(word) < self.MIN_LENGTH or not word.isalpha():
+        if word in self.known or word in self.dictionary or not word.isalpha():
             return word
+        if len(word) < self.MIN_LENGTH:
+            if len(word) < 3:
+                return word
+            found = {a for a in self.anchors if len(a) >= 4 and word in self._deletes(a) | {a}}
+            return next(iter(found)) if len(found) == 1 else word
         found = set().union(*(self.deletes.get(d, set()) for d in self._deletes(word)))
         return next(iter(found)) if len(found) == 1 else word
 

@@ -11,10 +11,11 @@ part before it.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, stem, tokens
+from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, normalise, stem, tokens
 
 CONNECTIVES = frozenset(
     "but and while whereas though although however yet plus or nor except instead when because since".split()
@@ -134,3 +135,13 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
                           relation=relation))
         previous = set(content)
     return parts
+
+
+_REPORT_BREAK = re.compile(r"[;.!?]+|\b(?:and|plus|while|whilst|whereas|also|but|as well as)\b|,?\s*(?=\banother\b)")
+
+
+def report_clauses(text: str) -> list[str]:
+    """A prompt cut where a second report may begin ("... dead ahead, and a jogger on the left",
+    "deer in front, another deer front right"): its clauses, lower case, in normal spelling."""
+    pieces = _REPORT_BREAK.split(normalise(text))
+    return [" ".join(p.split()) for p in pieces if p and p.strip(" ,")]
