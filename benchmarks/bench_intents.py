@@ -5,6 +5,7 @@
     python benchmarks/bench_intents.py --holdout --json out.json
     python benchmarks/bench_intents.py --markers            # full-marker sets: exact, wrong sign
     python benchmarks/bench_intents.py --markers --holdout  # ... and their hold-out sets
+    python benchmarks/bench_intents.py --markers --round 1  # the first round's sets
 
 Each alternative is the experiment's config with ``--set`` overrides, scored by
 ``chatmpc_core.evaluation.evaluate`` (the same code as ``chatmpc eval-intents``). Torch runs on
@@ -67,8 +68,14 @@ def alternatives(intents: Path, table: Path) -> dict[str, list[str]]:
     }
 
 
-# Full-marker sets (tests/data/<name>_markers_<split>.tsv) by domain.
-MARKER_SETS = {"navigation": ["navigation", "twopart"], "driving": ["driving"]}
+# Full-marker sets (tests/data/<name>_markers_<split>.tsv) by round and domain: round 1 was
+# scored on its hold-out once, round 2 was written afterwards, apart from the extractor, for the
+# next changes (its hold-out scored once, at their end).
+MARKER_ROUNDS = {
+    1: (("dev", "holdout"), {"navigation": ["navigation", "twopart"], "driving": ["driving"]}),
+    2: (("dev2", "holdout2"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
+}
+MULTI_SETS = {"twopart", "driving_twopart"}
 
 
 def marker_alternatives(intents: Path) -> dict[str, list[str]]:
@@ -107,36 +114,37 @@ def run_markers(args) -> list[dict]:
     """Exact match, any wrong sign, rejection, questions and latency on the full-marker sets."""
     from chatmpc_core.evaluation import evaluate
 
-    splits = ["dev", "holdout"] if args.holdout else ["dev"]
+    (dev, holdout), marker_sets = MARKER_ROUNDS[args.round]
+    splits = [dev, holdout] if args.holdout else [dev]
     datasets = [ROOT / "tests" / "data" / f"{n}_markers_{sp}.tsv"
-                for d in (args.domain or MARKER_SETS) for n in MARKER_SETS[d] for sp in splits]
+                for d in (args.domain or marker_sets) for n in marker_sets[d] for sp in splits]
     ref_wall, ref_cpu = encoder_ms(datasets)
     print(f"reference: the sentence model alone, p50 {ref_wall:.2f} ms wall, {ref_cpu:.2f} ms thread")
-    header = (f"{'set':<20} {'alternative':<40} {'in scope':>8} {'rej':>6} {'exact':>6} {'wrong':>6} "
+    header = (f"{'set':<25} {'alternative':<40} {'in scope':>8} {'rej':>6} {'exact':>6} {'wrong':>6} "
               f"{'asked':>6} {'p50 ms':>7} {'cpu ms':>7} {'x model':>7}")
     print(header)
     print("-" * len(header))
     results = []
-    for domain in args.domain or MARKER_SETS:
+    for domain in args.domain or marker_sets:
         config, intents = DOMAINS[domain]
         for name, overrides in marker_alternatives(intents).items():
             if args.only and args.only not in name:
                 continue
-            for set_name in MARKER_SETS[domain]:
+            for set_name in marker_sets[domain]:
                 for split in splits:
                     dataset = ROOT / "tests" / "data" / f"{set_name}_markers_{split}.tsv"
                     r = evaluate(config, dataset, overrides)
                     m = r["markers"]
-                    group = m["multi"] if set_name == "twopart" else m["single"]
+                    group = m["multi"] if set_name in MULTI_SETS else m["single"]
                     pct = lambda v: "     —" if v is None else f"{100 * v:5.1f}%"  # noqa: E731
                     print(
-                        f"{set_name + ' ' + split:<20} {name:<40} {pct(r['accuracy']):>8} "
+                        f"{set_name + ' ' + split:<25} {name:<40} {pct(r['accuracy']):>8} "
                         f"{pct(r['rejection_rate'])} {pct(group['exact_match'])} {pct(group['wrong_sign'])} "
                         f"{pct(r['question_rate'])} {r['latency_ms']['p50']:7.2f} {r['cpu_ms']['median']:7.2f} "
                         f"{r['cpu_ms']['median'] / ref_cpu:7.2f}",
                         flush=True,
                     )
-                    results.append({"set": set_name, "split": split, "alternative": name,
+                    results.append({"set": set_name, "split": split, "round": args.round, "alternative": name,
                                     "overrides": overrides, "reference_ms": {"wall": ref_wall, "cpu": ref_cpu}, **r})
     return results
 
@@ -156,6 +164,8 @@ def main() -> None:
     parser.add_argument("--holdout", action="store_true", help="also score the hold-out sets")
     parser.add_argument("--markers", action="store_true",
                         help="score the full-marker sets (navigation, two-part, driving) instead")
+    parser.add_argument("--round", type=int, choices=sorted(MARKER_ROUNDS), default=2,
+                        help="which full-marker sets (--markers): 1 the first, 2 the second (default)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, help="write every result here")
     args = parser.parse_args()
