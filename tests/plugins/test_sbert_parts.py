@@ -12,10 +12,11 @@ import pytest
 from conftest import CONFIGS, ROOT
 from chatmpc_core import Context, ParameterSpec
 from chatmpc_core.evaluation import evaluate_extractor, read_dataset
-from chatmpc_core.intents import pick_option
+from chatmpc_core.errors import ConfigError
+from chatmpc_core.intents import load_intents, load_out_of_scope, pick_option
 from chatmpc_plugins.extractors.embedding import load_embedder
-from chatmpc_plugins.extractors.sbert.lexicon import CONTACT, Speller, signed_terms
-from chatmpc_plugins.extractors.sbert.parts import mention_words, split
+from chatmpc_plugins.extractors.sbert.lexicon import CONTACT, PERMIT, Speller, signed_terms
+from chatmpc_plugins.extractors.sbert.parts import mention_words, report_clauses, split
 from chatmpc_plugins.extractors.sbert_knn import SbertKnnExtractor
 
 NAVIGATION = (ParameterSpec("vase", 0.4, 0.01, 1.0), ParameterSpec("toy", 0.4, 0.01, 1.0))
@@ -73,6 +74,63 @@ def test_the_speller_fixes_only_words_the_dictionary_does_not_know():
     assert speller("sticking") == "sticking" and speller("lef") == "lef"
 
 
+@pytest.mark.parametrize(
+    "prompt, term, sign",
+    [
+        # A report of what the robot did is a complaint: the wish is the opposite.
+        ("you left a whole metre of space next to the vase", "#room", -1),
+        ("Leave a whole metre of space next to the vase", "#room", 1),
+        ("you keep looping far out around the toy", "#far", -1),
+        ("..., and then gave the vase a huge gap", "#room", -1),  # the subject said before
+        ("you didn't give the vase enough room", "#room", 1),  # negated report: both flips
+        # A wish or what the robot does to the speaker is no report.
+        ("I'd rather you stayed further from the vase", "#far", 1),
+        ("you're frightening me near the toy", "#caution", 1),
+        # A verdict on its own flips the clause before it, once.
+        ("you made a giant circle round the vase, kinda silly", "#room", -1),
+        ("you went so near the toy, no need", "#near", -1),
+        ("u went sooo near the vase", "#near", -1),  # repeated letters
+        ("Your way to carefull around the toy", "#caution", -1),  # "you're way too careful"
+    ],
+)
+def test_reports_and_verdicts_read_as_the_complaints_they_are(prompt, term, sign):
+    assert dict(signed_terms(prompt, Speller({"careful"})))[term] == sign
+
+
+@pytest.mark.parametrize(
+    "prompt, complaint",
+    [
+        ("you practically ran into the toy", True),
+        ("the toy ends up in pieces every time", True),
+        ("the vase wobbled", True),
+        ("Robot! Don't step on my toy!", True),
+        ("run over to the toy and fetch it", False),
+        ("the vase won't break, so go right by it", False),  # an assurance, not a complaint
+        ("it's not going to tip over", False),
+        ("Skim the vase.", False),  # an imperative contact verb permits it
+    ],
+)
+def test_contact_damage_and_assurances(prompt, complaint):
+    terms = signed_terms(prompt)
+    assert ((CONTACT, 1) in terms) is complaint, terms
+
+
+def test_assurances_and_permissions_have_terms_of_their_own():
+    assert ("#fine", 1) in signed_terms("the vase won't break so go right by it")
+    assert ("#fine", 1) in signed_terms("the toy's just a beanbag")
+    # said of the object: no report about the robot turns it round
+    assert ("#fine", 1) in signed_terms("you're scared of my toy, it doesn't bite")
+    assert (PERMIT, 1) in signed_terms("Robot, you can go by it.")
+    assert (PERMIT, 1) not in signed_terms("you can't go by it")
+    assert ("#caution", -1) in signed_terms("you can stop being so careful")  # excess flips, not the permission
+
+
+def test_short_misspellings_of_object_words_are_met():
+    speller = Speller({"careful", "right"})
+    speller.anchors = frozenset({"left", "vase"})
+    assert speller("lef") == "left" and speller("vse") == "vase" and speller("lid") == "lid"
+
+
 # --- parts: one per named object ----------------------------------------------------------------
 
 
@@ -91,6 +149,23 @@ def test_a_prompt_naming_two_objects_is_cut_into_their_parts():
     elliptic = split("The toy needs more clearance; the vase needs less.", mentions)
     assert elliptic[1].relation == -1  # "less" where the part before said "more"
     assert split("Keep away from the vase.", mentions) == []
+
+
+def test_clauses_about_all_of_them_echoes_and_repeats():
+    mentions = {0: frozenset({"vas"}), 1: frozenset({"toy"})}
+    parts = split("the vase wobbled and the toy got bumped, go wider round both of them", mentions)
+    assert all("wider" in p.text for p in parts)  # said of both: in every part
+    same = split("Stay well clear of the toy; same goes for the vase.", mentions)
+    assert same[1].echo and not same[0].echo
+    assert split("less room for the toy, less for the vase too", mentions)[1].relation == 1
+    assert [set(p.groups) for p in split("The toy's rubber and the vase is stone", mentions)] == [{1}, {0}]
+
+
+def test_a_prompt_is_cut_where_a_second_report_may_begin():
+    assert report_clauses("Truck stopped dead ahead, and a jogger on the left up ahead.") == [
+        "truck stopped dead ahead,", "a jogger on the left up ahead"]
+    assert len(report_clauses("deer in front, another deer front right")) == 2
+    assert report_clauses("Obstacle ahead, left side.") == ["obstacle ahead, left side"]
 
 
 # --- the real model -----------------------------------------------------------------------------
@@ -173,6 +248,47 @@ def test_parts_can_be_switched_off(minilm):
     single = build(minilm, parts=False)
     got = single.extract("Give the vase more room, but you can go closer to the toy.")
     assert len([v for v in got.marker.values() if v]) <= 1
+
+
+@pytest.mark.parametrize("prompt, marker", [
+    ("There's a car on the left and a bike on the right", {"left_front": 1, "right_front": 1}),
+    ("A bus stopped dead ahead, and a cyclist up ahead on the left.", {"front": 1, "left_front": 1}),
+    ("deer in front, another deer front right", {"front": 1, "right_front": 1}),
+    ("Obstacle ahead, left side.", {"left_front": 1}),  # one report: the side, not the front too
+    ("There's a van on the right and it is reversing.", {"right_front": 1}),
+])
+def test_reports_at_several_places_set_each_place(driving, prompt, marker):
+    got = driving.extract(prompt)
+    assert got.understood and {k: v for k, v in got.marker.items() if v} == marker, got
+
+
+def test_manoeuvres_that_name_a_side_are_no_reports(driving):
+    for prompt in ("Turn left at the next junction.", "please move into the right lane for the exit"):
+        assert not driving.extract(prompt).understood, prompt
+
+
+def test_a_clear_complaint_is_in_scope_whatever_the_none_class_says(minilm, navigation):
+    # The intents file's out-of-scope prompts speak of the toy too ("Is that toy new?").
+    assert not navigation.extract("Is that toy new? I've never seen it before.").understood
+    prompt = "you're treating that toy like it's made of glass"
+    assert navigation.extract(prompt).marker == {"toy": 1}
+    assert not build(minilm, in_scope_evidence=0).extract(prompt).understood
+
+
+def test_an_intents_file_lists_its_own_out_of_scope_prompts(minilm, tmp_path):
+    text = (CONFIGS / "intents" / "navigation.yaml").read_text(encoding="utf-8")
+    plain = tmp_path / "plain.yaml"
+    plain.write_text(text.split("\nout_of_scope:")[0], encoding="utf-8")
+    asked = "What colour is the vase?"
+    assert "What colour is the vase?" in load_out_of_scope(CONFIGS / "intents" / "navigation.yaml")
+    assert load_out_of_scope(plain) == []
+    assert not build(minilm).extract(asked).understood
+    assert build(minilm, str(plain)).extract(asked).understood  # without the list: guessed
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.split("\nout_of_scope:")[0] + "\nout_of_scope: {a: 1}\n", encoding="utf-8")
+    with pytest.raises(ConfigError) as err:
+        load_intents(bad)
+    assert "out_of_scope" in str(err.value) and "bad.yaml" in str(err.value)
 
 
 # --- the hold-out sets: the numbers docs/intents.md reports ------------------------------------

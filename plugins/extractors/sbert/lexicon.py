@@ -42,7 +42,7 @@ VERDICT_WORDS = frozenset(
 # the robot closer; the term "#permit" carries it, so a plain "you may go by it" is not a shrug.
 PERMIT = "#permit"
 _PERMIT = re.compile(
-    r"\b(you (can|may|could|might)|feel free|(you're|you are) (allowed|free|welcome)|allowed to"
+    r"\b(you (can|may|could|might)(?!'t|not)|feel free|(you're|you are) (allowed|free|welcome)|allowed to"
     r"|(ok|okay|fine|alright|safe) (to|if))\b"
 )
 # "No problem getting close", "not an issue": the negation is spent on the noun, and says the
@@ -102,8 +102,12 @@ _NARROW = re.compile(
     r"|(barely|hardly|only|just) (a |an |one |two |a few )?(finger|fingers|finger's|inch|inches|hair|hair's"
     r"|centimet\w*|millimet\w*|cm|mm|whisker)\b|by a (whisker|hair|nose|finger|inch)"
     r"|(a )?goner|heart attack|for comfort"
-    # Running into or over something: "you practically ran into the toy", "went right over it".
-    r"|(ran|run|runs|running|drove|drive|drives|driving|crashed|crash|bumped|banged|slammed|smashed"
+    r")\b"
+)
+# Running into or over something reads as a word of contact: a complaint ("you practically ran
+# into the toy", "went right over it"), unless permitted ("you can go right over it").
+_CONTACT_PHRASE = re.compile(
+    r"\b((ran|run|runs|running|drove|drive|drives|driving|crashed|crash|bumped|banged|slammed|smashed"
     r"|knocked|plowed|ploughed|rolled|roll|rolling)( right| straight| smack| almost| nearly)? (into|over|through)"
     r"(?! (to|there|here)\b)"
     r"|(went|go|goes|going)( right| straight)? over(?! (to|there|here)\b)"
@@ -135,7 +139,7 @@ WORD_CLASSES = {
     "#caution": """careful carefully cautious caution care worry worried fuss nervous scared
         afraid anxious tiptoe wary timid gentle fear mind watch delicate fragile precious valuable
         breakable priceless expensive antique heirloom gently slow slowly jumpy paranoid fussy
-        hesitant glass crystal porcelain china ceramic scary dangerous frightening""",
+        hesitant glass crystal porcelain china ceramic scary dangerous frightening shy""",
     "#big": "huge giant massive enormous big large vast whole loads lots tons miles mile metre meter yards",
     # Words that say the object can take it ("it's fine", "it's rubber", "no problem").
     "#fine": """fine ok okay alright sturdy solid tough robust durable unbreakable indestructible
@@ -195,7 +199,7 @@ def normalise(text: str) -> str:
     text = _TOO.sub(r"\1 too ", _YOU_ARE.sub(r"you're \1", " ".join(words)))
     text = re.sub(r"too +", "too ", text)
     text = _ASSURANCE.sub(f" {_ASSURED} ", text)
-    return _NARROW.sub(_NARROW_TOKEN, text)
+    return _CONTACT_PHRASE.sub("bump", _NARROW.sub(_NARROW_TOKEN, text))
 
 
 def tokens(text: str) -> list[str]:
@@ -293,7 +297,7 @@ def _qualifies(word: str) -> bool:
 REPORT_SUBJECTS = frozenset("you you're youre you've".split())
 REPORT_VERBS = frozenset(
     """went made gave left came got kept keep keeps took drove ran swung flew cut stayed passed
-    did had were was are always still""".split()
+    did had were was are always still didn't didnt wasn't weren't""".split()
 )
 REQUEST_WORDS = frozenset(
     """can could may might should must need needs have has will would shall ought please want
@@ -303,7 +307,7 @@ REQUEST_WORDS = frozenset(
 REPORT_ONLY = frozenset("went made gave came got kept took drove ran swung flew had did".split())
 _REPORT_SKIP = frozenset("really just always still totally completely so all actually literally like".split())
 # An imperative contact verb permits the contact: "skim the vase", "brush past it".
-_IMPERATIVE_LEAD = frozenset("please just go ahead and then ok okay you can".split())
+_IMPERATIVE_LEAD = frozenset("please just go ahead and then ok okay".split())
 
 
 _HABITUAL = frozenset("always keep keeps kept constantly still never".split())

@@ -44,7 +44,7 @@ def mention_words(texts: Sequence[str], groups: Sequence[int], speller=None) -> 
 
 
 COMPARATIVES = {"more": 1, "less": -1, "fewer": -1}
-ECHOES = frozenset("both too either neither nor well then same goes likewise ditto also applies".split())
+ECHOES = frozenset("both too either neither nor same goes likewise ditto also applies".split())
 """Words of a part that only says "the same for this one" ("the toy too", "same goes for the
 vase", "and neither does the toy")."""
 ALL_OF_THEM = frozenset("both them all each either two".split())
@@ -120,7 +120,7 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
         run = run + shared
         words = [w for c in run for w in c]
         content = [w for w in words if w not in FUNCTION_WORDS and stem(w) not in word_group
-                   and w not in ECHOES]
+                   and w not in ECHOES and w not in ("well", "then")]
         relation = None
         said = [w for w in content if w not in previous]
         if parts and content and not said and COMPARATIVES.keys() & set(content):
