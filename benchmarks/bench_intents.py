@@ -5,7 +5,7 @@
     python benchmarks/bench_intents.py --holdout --json out.json
     python benchmarks/bench_intents.py --markers            # full-marker sets: exact, wrong sign
     python benchmarks/bench_intents.py --markers --holdout  # ... and their hold-out sets
-    python benchmarks/bench_intents.py --markers --round 1  # the first round's sets
+    python benchmarks/bench_intents.py --markers --round 1  # an earlier round's sets
 
 Each alternative is the experiment's config with ``--set`` overrides, scored by
 ``chatmpc_core.evaluation.evaluate`` (the same code as ``chatmpc eval-intents``). Torch runs on
@@ -68,12 +68,13 @@ def alternatives(intents: Path, table: Path) -> dict[str, list[str]]:
     }
 
 
-# Full-marker sets (tests/data/<name>_markers_<split>.tsv) by round and domain: round 1 was
-# scored on its hold-out once, round 2 was written afterwards, apart from the extractor, for the
-# next changes (its hold-out scored once, at their end).
+# Full-marker sets (tests/data/<name>_markers_<split>.tsv) by round and domain. Each round was
+# written apart from the extractor before the changes tuned on its dev split; its hold-out split
+# was scored once, at their end, and became development data for the next round.
 MARKER_ROUNDS = {
     1: (("dev", "holdout"), {"navigation": ["navigation", "twopart"], "driving": ["driving"]}),
     2: (("dev2", "holdout2"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
+    3: (("dev3", "holdout3"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
 }
 MULTI_SETS = {"twopart", "driving_twopart"}
 
@@ -164,8 +165,8 @@ def main() -> None:
     parser.add_argument("--holdout", action="store_true", help="also score the hold-out sets")
     parser.add_argument("--markers", action="store_true",
                         help="score the full-marker sets (navigation, two-part, driving) instead")
-    parser.add_argument("--round", type=int, choices=sorted(MARKER_ROUNDS), default=2,
-                        help="which full-marker sets (--markers): 1 the first, 2 the second (default)")
+    parser.add_argument("--round", type=int, choices=sorted(MARKER_ROUNDS), default=max(MARKER_ROUNDS),
+                        help="which round of full-marker sets (--markers; default: the latest)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, help="write every result here")
     args = parser.parse_args()

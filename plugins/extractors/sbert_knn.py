@@ -215,7 +215,8 @@ class SbertKnnExtractor(IntentExtractor):
             if torn is not None:
                 return self._ask(prompt, torn, {}, float(p.max()))
             named = list(naming_clauses(prompt, self.mentions, self.classifier.vocab.speller))
-            if len(named) == 1 and named[0] in self.classifier.pairs and self.classifier.says_nothing(prompt):
+            if (len(named) == 1 and named[0] in self.classifier.pairs and p_none < 0.5
+                    and self.classifier.says_nothing(prompt)):
                 return self._ask(prompt, self.intents[self.classifier.pairs[named[0]][0]], {}, float(p.max()))  # "The vase."
             p, p_none = self._speaks_of_one(prompt, e, p, p_none)
         order = np.argsort(-p)

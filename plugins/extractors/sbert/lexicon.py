@@ -17,7 +17,10 @@ CLAUSE_NEGATIONS = frozenset(
     isnt arent wasnt cant wont neednt shouldnt wouldnt couldnt havent hasnt""".split()
 )
 # ... a diminisher only that of the next two ("less careful about the toy", "reduce the margin").
-LOCAL_NEGATIONS = frozenset("less fewer reduce lower unnecessary unnecessarily needless needlessly".split())
+LOCAL_NEGATIONS = frozenset(
+    """less fewer reduce reduced reducing decrease decreased lower lowered smaller shorter narrower
+    minimal minimum unnecessary unnecessarily needless needlessly""".split()
+)
 LOCAL_SCOPE = 2
 # Excess says the whole clause is overdone, the words before it too ("you keep too big a gap",
 # "you avoid the vase so much"), unless the clause is negated already ("don't get too close",
@@ -30,6 +33,9 @@ EXCESS_WORDS = frozenset(
 EXCESS_PAIRS = frozenset({("so", "much"), ("that", "much"), ("more", "than"), ("bit", "much"),
                           ("no", "reason"), ("for", "nothing"), ("to", "spare"), ("as", "if"),
                           ("like", "it's"), ("like", "its")})
+# "too little room", "not enough space": a lack, asked to be made good; no excess, no negation.
+DEFICIENCY_PAIRS = frozenset({("too", "little"), ("too", "few"), ("not", "enough"), ("isn't", "enough"),
+                              ("wasn't", "enough")})
 # "so close", "that careful": excess when the next word is one of nearness, distance or caution.
 INTENSIFIERS = frozenset({"so", "that"})
 # A clause of nothing but a verdict ("..., kinda silly", "..., no need", "haha why") says the
@@ -47,7 +53,7 @@ _PERMIT = re.compile(
 )
 # "No problem getting close", "not an issue": the negation is spent on the noun, and says the
 # rest is fine.
-APPROVALS = frozenset("problem problems issue issues worries harm trouble deal danger".split())
+APPROVALS = frozenset("problem problems issue issues worries harm trouble deal danger stress".split())
 _APPROVAL_FILLERS = frozenset("a an any the big real".split())
 CLAUSE_BREAKS = frozenset(
     "but because since when while if though although however otherwise".split()
@@ -90,7 +96,7 @@ _CONTACT_WORDS = """hit hitting bump bumping knock knocking clip clipping graze 
     crushing flatten flattening skim skimming shave shaving scratch scratching tip tipping
     whack bash ding break breaking broke broken shatter shattering shattered crack cracked
     damage damaged dent dented wreck wrecked destroy destroyed ruin ruined wobble wobbled wobbling
-    fell fall falling falls pieces smashed chipped trample trampled""".split()
+    fell fall falling falls pieces smashed chipped trample trampled contact collision impact""".split()
 PERMISSIONS = frozenset("can may could might ok okay fine alright allowed free safe welcome".split())
 # Idioms of a narrow escape, read as contact: "that was a close shave", "you cut it fine".
 _NARROW = re.compile(
@@ -119,11 +125,29 @@ _CONTACT_PHRASE = re.compile(
 _ASSURANCE = re.compile(
     r"\b((is|are|it's|its|'s) not (breaking|cracking|tipping over|falling over|falling|going to break)"
     r"|(won't|wont|will not|isn't going to|is not going to|not going to|doesn't|doesnt|does not|never"
-    r"|(?<!you )(can't|cant|cannot|can not))( ever)? (break|crack|shatter|chip|smash|tip over|tip"
+    r"|couldn't|could not|wouldn't|would not|(?<!you )(can't|cant|cannot|can not))( ever)? (break|crack|shatter|chip|smash|tip over|tip"
     r"|fall over|fall|topple|get hurt|get damaged|get broken|be hurt|be damaged|be broken|mind|bite|matter)"
     r"|(it's|its|it is|that's|that is|they're|theyre|they are|is|'s)( only| just| merely)( a| an| some)?"
     r"|can take (a |the )?(hit|bump|knock|knocks|bumps))\b"
 )
+# "neither the vase nor the toy will break": an assurance about both.
+_NEITHER_NOR = re.compile(
+    r"\bneither\b(.*?)\bnor\b(.*?)\b(will|would|is going to|can|could)( ever)? (break|crack|shatter|fall over"
+    r"|fall|tip over|topple|get hurt|get damaged|mind)\b"
+)
+# "way more room than it needed": excess.
+_MORE_THAN_NEEDED = re.compile(
+    r"\bmore (\w+ ){0,2}than (it |you |was |is |we |i |they )?(needed|needs|need|necessary|required|wanted)\b")
+# "in the room" is a place, not space.
+_ROOM_PLACE = re.compile(r"\b(the|this|that|my|our|your|living|dining|whole|same|next) room\b")
+# "went way round", "all the way round the houses": a detour.
+_DETOUR = re.compile(r"\b(?<!wrong )(way|wide|long way|all the way|miles) (a)?round( the houses)?\b")
+# "I don't care how long it takes": take care, whatever the time.
+_TAKES_LONG = re.compile(r"\b(i )?(don't|do not|dont) (care|mind) (how long|if it takes|about the time)( it takes)?\b")
+# "did you really have to squeeze past it?": a complaint about what was done.
+_HAD_TO = re.compile(r"\b(did|why did|why do|do|must) you (really |honestly |actually |seriously )?(have|need|got) to\b")
+# "I don't mind you passing close": a permission.
+_DONT_MIND = re.compile(r"\b(i |we )?(don't|do not|dont|wouldn't|would not) mind\b")
 _NARROW_TOKEN = "narrowescape"
 _ASSURED = "assuredfine"
 # "Oh no, you nearly hit it": an exclamation, not a negation.
@@ -132,14 +156,14 @@ _INTERJECTION = re.compile(r"\b(oh|uh|ah) no\b")
 # "space", "gap", "berth"); the class term carries the word's sign.
 WORD_CLASSES = {
     "#room": """room space gap berth clearance margin distance buffer detour circle loop swerve
-        swing berth leeway spacing""",
+        swing berth leeway spacing standoff offset""",
     "#near": """close closer closely near nearer nearby beside tight tighter tightly hug
         tighten approach past alongside cut""",
     "#far": "far farther further away back clear off wide wider widely avoid dodge evade steer",
     "#caution": """careful carefully cautious caution care worry worried fuss nervous scared
         afraid anxious tiptoe wary timid gentle fear mind watch delicate fragile precious valuable
         breakable priceless expensive antique heirloom gently slow slowly jumpy paranoid fussy
-        hesitant glass crystal porcelain china ceramic scary dangerous frightening shy""",
+        hesitant glass crystal porcelain ceramic scary dangerous frightening shy conservative""",
     "#big": "huge giant massive enormous big large vast whole loads lots tons miles mile metre meter yards",
     # Words that say the object can take it ("it's fine", "it's rubber", "no problem").
     "#fine": """fine ok okay alright sturdy solid tough robust durable unbreakable indestructible
@@ -185,6 +209,13 @@ for _name, _words in WORD_CLASSES.items():
                 _CLASS_OF[_key].append(_name)
 
 
+def spell_out(text: str) -> str:
+    """Lower case, one apostrophe, chat spelling spelled out ("rite infront" → "right in front"),
+    nothing else: a text the sentence model can read."""
+    text = _REPEATS.sub(r"\1\1", text.lower().replace("\u2019", "'")).replace("&", " and ")
+    return " ".join(_CHAT.get(w, w) for w in text.split(" "))
+
+
 def normalise(text: str) -> str:
     """Lower case, one apostrophe, chat spelling spelled out, assurances ("it won't break") as
     "fine", narrow-escape idioms as one word."""
@@ -198,7 +229,12 @@ def normalise(text: str) -> str:
               else _CHAT.get(w, w)) for n, w in enumerate(words)]
     text = _TOO.sub(r"\1 too ", _YOU_ARE.sub(r"you're \1", " ".join(words)))
     text = re.sub(r"too +", "too ", text)
+    text = _NEITHER_NOR.sub(r"\1 and \2 " + _ASSURED, text)
     text = _ASSURANCE.sub(f" {_ASSURED} ", text)
+    text = _MORE_THAN_NEEDED.sub("overly", text)
+    text = _DETOUR.sub(r" \1 detour ", _ROOM_PLACE.sub(r"\1 chamber", text)).replace("wrong way round", "reversed")
+    text = _TAKES_LONG.sub(" careful ", text)
+    text = _DONT_MIND.sub(" fine ", _HAD_TO.sub("you went ", text))
     return _CONTACT_PHRASE.sub("bump", _NARROW.sub(_NARROW_TOKEN, text))
 
 
@@ -237,7 +273,8 @@ class Speller:
         if len(word) < self.MIN_LENGTH:
             if len(word) < 3:
                 return word
-            found = {a for a in self.anchors if len(a) >= 4 and word in self._deletes(a) | {a}}
+            mine = self._deletes(word)
+            found = {a for a in self.anchors if len(a) >= 3 and abs(len(a) - len(word)) <= 1 and mine & self._deletes(a)}
             return next(iter(found)) if len(found) == 1 else word
         found = set().union(*(self.deletes.get(d, set()) for d in self._deletes(word)))
         return next(iter(found)) if len(found) == 1 else word
@@ -294,10 +331,10 @@ def _qualifies(word: str) -> bool:
 # A clause that tells what the robot did or does ("you went so near", "you left a whole metre",
 # "you keep looping far out") is a complaint about it: the user wants the opposite. Its subject
 # is "you", its verb a past or progressive form, and nothing in it asks ("can", "should", ...).
-REPORT_SUBJECTS = frozenset("you you're youre you've".split())
+REPORT_SUBJECTS = frozenset("you you're youre you've robot bot machine unit".split())
 REPORT_VERBS = frozenset(
     """went made gave left came got kept keep keeps took drove ran swung flew cut stayed passed
-    did had were was are always still didn't didnt wasn't weren't""".split()
+    did had were was are is always still didn't didnt wasn't weren't""".split()
 )
 REQUEST_WORDS = frozenset(
     """can could may might should must need needs have has will would shall ought please want
@@ -310,6 +347,7 @@ _REPORT_SKIP = frozenset("really just always still totally completely so all act
 _IMPERATIVE_LEAD = frozenset("please just go ahead and then ok okay".split())
 
 
+_WISHES = frozenset("i'd rather prefer wish want wanted hope would like".split())
 _HABITUAL = frozenset("always keep keeps kept constantly still never".split())
 _COPULAS = frozenset("is are be it's not isn't aren't that's was were".split())
 _DEMONSTRATIVE = frozenset("that's that this it's it".split())
@@ -318,10 +356,25 @@ _DEMONSTRATIVE = frozenset("that's that this it's it".split())
 _PAST_LEAD = REPORT_ONLY | {"passed", "stayed", "kept", "swerved", "squashed"}
 
 
+_IT_VERBS = REPORT_ONLY | frozenset(
+    "keeps kept stays stayed goes makes gives takes leaves swings swung slows slowed circles".split())
+_INTERJECTIONS = frozenset("ugh oh wow god jeez seriously man honestly argh hmm sigh".split())
+
+
 def _is_report(clause: list[str]) -> bool:
-    # Not a wish, and not of what the robot does to the speaker ("you're frightening me").
-    if REQUEST_WORDS & set(clause) or {"me", "us"} & set(clause):
+    # Not a wish or a permission, and not of what the robot does to the speaker ("you're
+    # frightening me").
+    if REQUEST_WORDS & set(clause) or PERMISSIONS & set(clause) or {"me", "us"} & set(clause):
         return False
+    # "it made a giant loop", "it keeps this huge gap": the robot, by a verb of a report.
+    if any(w == "it" and n + 1 < len(clause) and clause[n + 1] in _IT_VERBS for n, w in enumerate(clause)):
+        return True
+    rest = [w for w in clause if w not in _INTERJECTIONS]
+    roomy = any("#room" in _classes(w) for w in clause)
+    # "another massive detour", "what a detour"; "there was loads of room": a distance kept.
+    if roomy and rest and (rest[0] in ("another", "what") or rest[:2] in (["there", "was"], ["there", "were"])
+                           or rest[:1] == ["there's"] and "plenty" in rest):
+        return True
     lead = [w for w in clause if w not in ("then", "and", "also", "just", "oh")][:1]
     if lead and (lead[0] in _PAST_LEAD or (lead[0].endswith("ed") and len(lead[0]) > 4)):
         return True  # "..., and then gave the vase a huge gap": the subject said before
@@ -367,6 +420,7 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
     whole metre") flips once, as a complaint; a clause that is only a verdict ("..., kinda
     silly", "..., no need") marks the clause before it as overdone."""
     clauses = []  # [terms, mode] with mode "contact", "excess", "report" or ""
+    wished = False  # "I'd prefer it | if you stayed further": the wish covers the next clause
     for clause in _clauses(text, correct):
         if clauses and _is_verdict(clause):
             if clauses[-1][1] in ("", "report"):
@@ -381,6 +435,9 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
             word = clause[i]
             if i + 1 < len(clause) and (word, clause[i + 1]) in EXCESS_PAIRS:
                 excess = True
+                i += 2
+                continue
+            if i + 1 < len(clause) and (word, clause[i + 1]) in DEFICIENCY_PAIRS:
                 i += 2
                 continue
             if word == "too" and i == len(clause) - 1:
@@ -428,10 +485,11 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
             clauses.append([[(CONTACT, 1)], "contact"])
         elif excess and not negated:
             clauses.append([terms, "excess"])
-        elif not excess and not judged and _is_report(clause):
+        elif not excess and not judged and not wished and _is_report(clause):
             clauses.append([terms, "report"])
         else:
             clauses.append([terms, ""])
+        wished = bool(_WISHES & set(clause))
         if permit is not None and not complaint:  # after the flips: "you can stop being so careful"
             clauses.append([[(PERMIT, permit_sign)], ""])
         if assured:  # "it won't break": said of the object, whatever the clause says of the robot

@@ -15,7 +15,7 @@ import re
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, normalise, stem, tokens
+from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, spell_out, stem, tokens
 
 CONNECTIVES = frozenset(
     "but and while whereas though although however yet plus or nor except instead when because since".split()
@@ -52,6 +52,24 @@ ALL_OF_THEM = frozenset("both them all each either two".split())
 round both of them")."""
 """A part that says only one of these (besides the words of the part before it) is elliptic:
 "the toy needs more room; the vase needs less"."""
+
+
+_DEGREE = {("too", "much"): "more", ("too", "little"): "less", ("not", "enough"): "less", ("too", "few"): "less"}
+
+
+def _degrees(words: list[str]) -> list[str]:
+    """ "too much" read as "more", "too little" as "less", for parts that say only that ("too
+    much margin on the toy, too little on the vase")."""
+    out, i = [], 0
+    while i < len(words):
+        pair = tuple(words[i:i + 2])
+        if pair in _DEGREE:
+            out.append(_DEGREE[pair])
+            i += 2
+        else:
+            out.append(words[i])
+            i += 1
+    return out
 
 
 @dataclass(frozen=True)
@@ -118,7 +136,7 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
     previous: set[str] = set()
     for groups, run in runs:
         run = run + shared
-        words = [w for c in run for w in c]
+        words = _degrees([w for c in run for w in c])
         content = [w for w in words if w not in FUNCTION_WORDS and stem(w) not in word_group
                    and w not in ECHOES and w not in ("well", "then")]
         relation = None
@@ -143,5 +161,5 @@ _REPORT_BREAK = re.compile(r"[;.!?]+|\b(?:and|plus|while|whilst|whereas|also|but
 def report_clauses(text: str) -> list[str]:
     """A prompt cut where a second report may begin ("... dead ahead, and a jogger on the left",
     "deer in front, another deer front right"): its clauses, lower case, in normal spelling."""
-    pieces = _REPORT_BREAK.split(normalise(text))
+    pieces = _REPORT_BREAK.split(spell_out(text))
     return [" ".join(p.split()) for p in pieces if p and p.strip(" ,")]
