@@ -44,8 +44,8 @@ from chatmpc_plugins.extractors.embedding import (  # noqa: F401  (the plugin's 
     default_cache_dir,
 )
 from chatmpc_plugins.extractors.sbert.classifiers import Classifier, Factored, FlatLogReg, Knn, TrainingSet
-from chatmpc_plugins.extractors.sbert.lexicon import signed_terms, stem, word_pairs  # noqa: F401
-from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS
+from chatmpc_plugins.extractors.sbert.lexicon import signed_terms, word_pairs  # noqa: F401
+from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, stem, tokens
 from chatmpc_plugins.extractors.sbert.parts import naming_clauses, report_clauses, split
 
 DATA = Path(__file__).parent / "sbert" / "data"
@@ -215,8 +215,8 @@ class SbertKnnExtractor(IntentExtractor):
             if torn is not None:
                 return self._ask(prompt, torn, {}, float(p.max()))
             named = list(naming_clauses(prompt, self.mentions, self.classifier.vocab.speller))
-            if (len(named) == 1 and named[0] in self.classifier.pairs and p_none < 0.5
-                    and self.classifier.says_nothing(prompt)):
+            if (len(named) == 1 and named[0] in self.classifier.pairs and self.classifier.says_nothing(prompt)
+                    and (p_none < 0.5 or self._only_names(prompt))):
                 return self._ask(prompt, self.intents[self.classifier.pairs[named[0]][0]], {}, float(p.max()))  # "The vase."
             p, p_none = self._speaks_of_one(prompt, e, p, p_none)
         order = np.argsort(-p)
@@ -270,6 +270,12 @@ class SbertKnnExtractor(IntentExtractor):
             return None
         matched = [self.intents[i] for i, _ in found.values()]
         return combine(prompt, matched, self.intents, min(c for _, c in found.values()), yielding=False)
+
+    def _only_names(self, prompt: str) -> bool:
+        """ "The vase.", "my toy!": an object and nothing else, not even a question about it."""
+        words = [w for w in tokens(prompt) if w.isalpha() and w not in ("the", "a", "an", "my", "our", "that", "this", "your")]
+        objects = frozenset().union(*self.mentions.values())
+        return bool(words) and all(stem(w) in objects for w in words)
 
     def _speaks_of_one(self, prompt: str, e: np.ndarray, p: np.ndarray, p_none: float):
         """The scores, with the prompt given to the one pair it names when its words say a

@@ -105,7 +105,7 @@ _NARROW = re.compile(
     # "whoa, that was really close to the vase": said of what just happened, a near miss.
     r"|(that|it|this) (was|is|'s|got|came|went)( really| very| so| pretty| way| super| awfully| quite"
     r"| a bit| a little| too)? (close|near|tight)"
-    r"|(barely|hardly|only|just) (a |an |one |two |a few )?(finger|fingers|finger's|inch|inches|hair|hair's"
+    r"|(barely|hardly|only|just) (a |an |one |two |a few )?(finger's|fingers|finger|inches|inch|hair's|hairs|hair"
     r"|centimet\w*|millimet\w*|cm|mm|whisker)\b|by a (whisker|hair|nose|finger|inch)"
     r"|(a )?goner|heart attack|for comfort"
     r")\b"
@@ -148,6 +148,8 @@ _TAKES_LONG = re.compile(r"\b(i )?(don't|do not|dont) (care|mind) (how long|if i
 _HAD_TO = re.compile(r"\b(did|why did|why do|do|must) you (really |honestly |actually |seriously )?(have|need|got) to\b")
 # "I don't mind you passing close": a permission.
 _DONT_MIND = re.compile(r"\b(i |we )?(don't|do not|dont|wouldn't|would not) mind\b")
+# "watch the vase!", "watch out": caution; "watching you crawl" is not.
+_WATCH = re.compile(r"(^|[.!?,;:]\s*|\b(?:please|careful|just|and) )watch\b")
 _NARROW_TOKEN = "narrowescape"
 _ASSURED = "assuredfine"
 # "Oh no, you nearly hit it": an exclamation, not a negation.
@@ -161,7 +163,7 @@ WORD_CLASSES = {
         tighten approach past alongside cut""",
     "#far": "far farther further away back clear off wide wider widely avoid dodge evade steer",
     "#caution": """careful carefully cautious caution care worry worried fuss nervous scared
-        afraid anxious tiptoe wary timid gentle fear mind watch delicate fragile precious valuable
+        afraid anxious tiptoe wary timid gentle fear mind delicate fragile precious valuable
         breakable priceless expensive antique heirloom gently slow slowly jumpy paranoid fussy
         hesitant glass crystal porcelain ceramic scary dangerous frightening shy conservative""",
     "#big": "huge giant massive enormous big large vast whole loads lots tons miles mile metre meter yards",
@@ -186,7 +188,8 @@ def stem(word: str) -> str:
     for suffix in ("iest", "ier", "est", "ing", "ers", "er", "ed", "es", "s"):
         rest = word[: -len(suffix)]
         # Not "across" → "acros", "cautious" → "cautiou", "steer" → "ste".
-        if not word.endswith(suffix) or len(rest) < 3 or word.endswith(("ss", "us", "is")) or rest.endswith("e"):
+        if not word.endswith(suffix) or len(rest) < 3 or word.endswith(("ss", "us", "is")) or (
+                rest.endswith("e") and suffix != "ing"):
             continue
         if len(rest) >= 4 and rest[-1] == rest[-2] and rest[-1] in "bdgmnpt":  # getting, bigger
             rest = rest[:-1]
@@ -231,9 +234,10 @@ def normalise(text: str) -> str:
     text = re.sub(r"too +", "too ", text)
     text = _NEITHER_NOR.sub(r"\1 and \2 " + _ASSURED, text)
     text = _ASSURANCE.sub(f" {_ASSURED} ", text)
-    text = _MORE_THAN_NEEDED.sub("overly", text)
+    text = _MORE_THAN_NEEDED.sub(lambda m: f"too much {m.group(1) or ''}", text)
     text = _DETOUR.sub(r" \1 detour ", _ROOM_PLACE.sub(r"\1 chamber", text)).replace("wrong way round", "reversed")
-    text = _TAKES_LONG.sub(" careful ", text)
+    text = _TAKES_LONG.sub(" careful ", text).replace("beside myself", "upset")
+    text = _WATCH.sub(r"\1careful", text.replace("watch out", "careful"))
     text = _DONT_MIND.sub(" fine ", _HAD_TO.sub("you went ", text))
     return _CONTACT_PHRASE.sub("bump", _NARROW.sub(_NARROW_TOKEN, text))
 
@@ -347,7 +351,10 @@ _REPORT_SKIP = frozenset("really just always still totally completely so all act
 _IMPERATIVE_LEAD = frozenset("please just go ahead and then ok okay".split())
 
 
-_WISHES = frozenset("i'd rather prefer wish want wanted hope would like".split())
+_WISHES = frozenset("i'd rather prefer wish want wanted hope would".split())
+_PACE = frozenset(stem(w) for w in "slow slows slowly tiptoe crawl crawls creep creeps".split())
+_WITNESS = frozenset("watching watched seeing saw".split())
+_VERDICTS = frozenset("fine ok okay alright good allowed safe acceptable cool great".split())
 _HABITUAL = frozenset("always keep keeps kept constantly still never".split())
 _COPULAS = frozenset("is are be it's not isn't aren't that's was were".split())
 _DEMONSTRATIVE = frozenset("that's that this it's it".split())
@@ -367,10 +374,12 @@ def _is_report(clause: list[str]) -> bool:
     if REQUEST_WORDS & set(clause) or PERMISSIONS & set(clause) or {"me", "us"} & set(clause):
         return False
     # "it made a giant loop", "it keeps this huge gap": the robot, by a verb of a report.
-    if any(w == "it" and n + 1 < len(clause) and clause[n + 1] in _IT_VERBS for n, w in enumerate(clause)):
+    roomy = any("#room" in _classes(w) for w in clause)
+    spatial = any({"#room", "#near", "#far"} & set(_classes(w)) or stem(w) in _PACE for w in clause)
+    if spatial and any(w == "it" and n + 1 < len(clause) and clause[n + 1] in _IT_VERBS
+                       for n, w in enumerate(clause)):
         return True
     rest = [w for w in clause if w not in _INTERJECTIONS]
-    roomy = any("#room" in _classes(w) for w in clause)
     # "another massive detour", "what a detour"; "there was loads of room": a distance kept.
     if roomy and rest and (rest[0] in ("another", "what") or rest[:2] in (["there", "was"], ["there", "were"])
                            or rest[:1] == ["there's"] and "plenty" in rest):
@@ -385,6 +394,8 @@ def _is_report(clause: list[str]) -> bool:
     for i, word in enumerate(clause):
         if word not in REPORT_SUBJECTS:
             continue
+        if i > 0 and clause[i - 1] in _WITNESS:  # "watching you crawl the long way round"
+            return True
         if i + 1 < len(clause) and clause[i + 1] in _HABITUAL:  # "you always take this massive swing"
             return True
         rest = [w for w in clause[i + 1:i + 5] if w not in _REPORT_SKIP]
@@ -446,6 +457,12 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
                 excess = True
             elif word in EXCESS_WORDS:
                 excess = True
+            elif (word in CLAUSE_NEGATIONS or word.endswith("n't")) and clause[i + 1:] and all(
+                    w in _VERDICTS or w in FUNCTION_WORDS for w in clause[i + 1:]) and terms:
+                # "near the toy is not fine": the verdict is on all that came before it
+                terms = [(t, -s) for t, s in terms]
+                negated = True
+                break
             elif word in CLAUSE_NEGATIONS or word.endswith("n't"):
                 j = i + 1
                 while j < len(clause) and clause[j] in _APPROVAL_FILLERS:
@@ -455,10 +472,15 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
                     i = j + 1
                     continue
                 sign, left, negated = -sign, None, True
+            elif word in LOCAL_NEGATIONS and not any(w not in FUNCTION_WORDS for w in clause[i + 1:]):
+                # "vase margin -> smaller": the words before it
+                cut = max(len(terms) - LOCAL_SCOPE, 0)
+                terms = terms[:cut] + [(t, -s) for t, s in terms[cut:]]
+                negated = True
             elif word in LOCAL_NEGATIONS:
                 sign, left, negated = -sign, LOCAL_SCOPE, True
                 judged = judged or word.startswith(("unnecessar", "needless"))
-            elif word == _NARROW_TOKEN or (stem(word) in _CONTACT_STEMS and not (permitted and sign > 0)):
+            elif stem(word) == stem(_NARROW_TOKEN) or (stem(word) in _CONTACT_STEMS and not (permitted and sign > 0)):
                 complaint = True
             elif stem(word) in _CONTACT_STEMS:  # permitted: "you can brush past it"
                 terms += [(stem(word), sign), ("#near", sign)]
