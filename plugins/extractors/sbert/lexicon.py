@@ -176,7 +176,7 @@ WORD_CLASSES = {
 _SO_TARGET_SUFFIXES = ("ly", "ful", "ous")
 
 
-_KEEP_E = frozenset({"huge"})  # not "hug"
+_KEEP_E = frozenset({"huge", "care"})  # not "hug", not "car"
 
 
 def stem(word: str) -> str:
@@ -212,11 +212,15 @@ for _name, _words in WORD_CLASSES.items():
                 _CLASS_OF[_key].append(_name)
 
 
+_RIGHT_THERE = re.compile(
+    r"(?<!the )(?<!to )(?<!our )(?<!my )(?<!your )(?<!far )\bright (in front|ahead|next to|behind|beside|by|up to)\b")
+
+
 def spell_out(text: str) -> str:
-    """Lower case, one apostrophe, chat spelling spelled out ("rite infront" → "right in front"),
-    nothing else: a text the sentence model can read."""
+    """Lower case, one apostrophe, chat spelling spelled out ("rite infront" → "directly in
+    front": "right" before a place is "directly"), nothing else: a text the sentence model reads."""
     text = _REPEATS.sub(r"\1\1", text.lower().replace("\u2019", "'")).replace("&", " and ")
-    return " ".join(_CHAT.get(w, w) for w in text.split(" "))
+    return _RIGHT_THERE.sub(r"directly \1", " ".join(_CHAT.get(w, w) for w in text.split(" ")))
 
 
 def normalise(text: str) -> str:
@@ -230,7 +234,8 @@ def normalise(text: str) -> str:
     # "ur distance" is "your distance", "ur scared" "you're scared".
     words = [("your" if w == "ur" and n + 1 < len(words) and "#room" in _classes(words[n + 1])
               else _CHAT.get(w, w)) for n, w in enumerate(words)]
-    text = _TOO.sub(r"\1 too ", _YOU_ARE.sub(r"you're \1", " ".join(words)))
+    text = _RIGHT_THERE.sub(r"directly \1", " ".join(words))
+    text = _TOO.sub(r"\1 too ", _YOU_ARE.sub(r"you're \1", text))
     text = re.sub(r"too +", "too ", text)
     text = _NEITHER_NOR.sub(r"\1 and \2 " + _ASSURED, text)
     text = _ASSURANCE.sub(f" {_ASSURED} ", text)
@@ -356,7 +361,7 @@ _PACE = frozenset(stem(w) for w in "slow slows slowly tiptoe crawl crawls creep 
 _WITNESS = frozenset("watching watched seeing saw".split())
 _VERDICTS = frozenset("fine ok okay alright good allowed safe acceptable cool great".split())
 _HABITUAL = frozenset("always keep keeps kept constantly still never".split())
-_COPULAS = frozenset("is are be it's not isn't aren't that's was were".split())
+_COPULAS = frozenset("is are be it's its not isn't aren't that's thats was were".split())
 _DEMONSTRATIVE = frozenset("that's that this it's it".split())
 
 
@@ -371,7 +376,9 @@ _INTERJECTIONS = frozenset("ugh oh wow god jeez seriously man honestly argh hmm 
 def _is_report(clause: list[str]) -> bool:
     # Not a wish or a permission, and not of what the robot does to the speaker ("you're
     # frightening me").
-    if REQUEST_WORDS & set(clause) or PERMISSIONS & set(clause) or {"me", "us"} & set(clause):
+    if REQUEST_WORDS & set(clause) or PERMISSIONS & set(clause):
+        return False
+    if any(w in REPORT_SUBJECTS and {"me", "us"} & set(clause[n + 1:n + 4]) for n, w in enumerate(clause)):
         return False
     # "it made a giant loop", "it keeps this huge gap": the robot, by a verb of a report.
     roomy = any("#room" in _classes(w) for w in clause)
@@ -460,7 +467,7 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
             elif (word in CLAUSE_NEGATIONS or word.endswith("n't")) and clause[i + 1:] and all(
                     w in _VERDICTS or w in FUNCTION_WORDS for w in clause[i + 1:]) and terms:
                 # "near the toy is not fine": the verdict is on all that came before it
-                terms = [(t, -s) for t, s in terms]
+                terms = [(t, -s) for t, s in terms] + [("#fine", -1)]
                 negated = True
                 break
             elif word in CLAUSE_NEGATIONS or word.endswith("n't"):
@@ -511,7 +518,7 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
             clauses.append([terms, "report"])
         else:
             clauses.append([terms, ""])
-        wished = bool(_WISHES & set(clause))
+        wished = bool(_WISHES & set(clause[-2:]))  # "I'd prefer it | if you ...", not "I'd prefer you didn't ..., it ..."
         if permit is not None and not complaint:  # after the flips: "you can stop being so careful"
             clauses.append([[(PERMIT, permit_sign)], ""])
         if assured:  # "it won't break": said of the object, whatever the clause says of the robot
