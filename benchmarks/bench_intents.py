@@ -75,6 +75,7 @@ MARKER_ROUNDS = {
     1: (("dev", "holdout"), {"navigation": ["navigation", "twopart"], "driving": ["driving"]}),
     2: (("dev2", "holdout2"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
     3: (("dev3", "holdout3"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
+    4: (("dev4", "holdout4"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
 }
 MULTI_SETS = {"twopart", "driving_twopart"}
 

@@ -168,6 +168,11 @@ intents:
       - So there's like a big box in the middle of the lane up ahead.
       - Pothole straight ahead, coming up.
       - A deer is standing in the road directly ahead.
+      - Debris is scattered across our lane.
+      - A broken-down car is sitting in our lane.
+      - Something is blocking our lane up ahead.
+      - There's water flooding our lane.
+      - Watch the pothole in our lane.
     patterns:
       - "\\b(front|frontal|ahead|straight)\\b"
       - "\\b(obstacle|blocked|blocking|something in the (way|road))\\b"

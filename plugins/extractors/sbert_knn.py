@@ -49,6 +49,7 @@ from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, stem, token
 from chatmpc_plugins.extractors.sbert.parts import naming_clauses, report_clauses, split
 
 DATA = Path(__file__).parent / "sbert" / "data"
+_SAME_THING = frozenset("it it's he he's she she's they they're which that who".split())
 
 
 class SbertKnnParams(Params):
@@ -136,6 +137,10 @@ class SbertKnnExtractor(IntentExtractor):
 
     PART_EMBEDDING = False
     """Give each part's own embedding a vote in its direction (costs a forward pass)."""
+
+    CLAUSE_CONFIDENCE = 0.75
+    """A clause found to report a place of its own, besides the prompt's, is this sure of it: a
+    second obstacle that is not there is worse than one that is missed."""
 
     NONE_OVERLAP = 0.5
     """Out-of-scope examples this similar to an intent's example are dropped."""
@@ -255,7 +260,10 @@ class SbertKnnExtractor(IntentExtractor):
         something of its own (a word besides the places the examples name) is classified alone;
         two or more places found → all of them (one forward pass for the clauses)."""
         clf = self.classifier
-        clauses = [c for c in report_clauses(prompt) if set(c.split()) - clf.place_words - FUNCTION_WORDS]
+        # A clause of its own thing (a word besides the places), not one about the same thing
+        # ("..., and it is reversing", "he is stepping off the kerb").
+        clauses = [c for c in report_clauses(prompt) if set(c.split()) - clf.place_words - FUNCTION_WORDS
+                   and c.split()[0] not in _SAME_THING]
         if len(clauses) < 2:
             return None
         found: dict[int, tuple[int, float]] = {}
@@ -264,7 +272,7 @@ class SbertKnnExtractor(IntentExtractor):
                 continue
             q, q_none = clf.scores(text, v)
             i = int(np.argmax(q))
-            if q[i] >= self.params.min_confidence and q_none < q[i] and self._pair_of(i) is None:
+            if q[i] >= self.CLAUSE_CONFIDENCE and q_none < q[i] and self._pair_of(i) is None:
                 found.setdefault(int(clf.group_of[i]), (i, float(q[i])))
         if len(found) < 2:
             return None

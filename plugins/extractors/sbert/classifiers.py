@@ -139,7 +139,7 @@ class Factored:
             self.direction_embedding = Linear.fit(centred, y, self.C_DIRECTION_EMBEDDING)
 
     def _group_features(self, text: str, e: np.ndarray) -> np.ndarray:
-        parts = [self.EMBEDDING_WEIGHT * e, self.vocab.vector(text, signed=False)]
+        parts = [self.EMBEDDING_WEIGHT * e, self.vocab.vector(text, signed=False, terms=self.vocab.plain_terms(text))]
         if self.GROUP_WORD_PAIRS:
             parts.append(self.vocab.pair_vector(text))
         return np.concatenate(parts)

@@ -19,7 +19,7 @@ CLAUSE_NEGATIONS = frozenset(
 # ... a diminisher only that of the next two ("less careful about the toy", "reduce the margin").
 LOCAL_NEGATIONS = frozenset(
     """less fewer reduce reduced reducing decrease decreased lower lowered smaller shorter narrower
-    minimal minimum unnecessary unnecessarily needless needlessly""".split()
+    minimal minimum shrink shrinks trim unnecessary unnecessarily needless needlessly""".split()
 )
 LOCAL_SCOPE = 2
 # Excess says the whole clause is overdone, the words before it too ("you keep too big a gap",
@@ -31,8 +31,7 @@ EXCESS_WORDS = frozenset(
     eternity""".split()
 )
 EXCESS_PAIRS = frozenset({("so", "much"), ("that", "much"), ("more", "than"), ("bit", "much"),
-                          ("no", "reason"), ("for", "nothing"), ("to", "spare"), ("as", "if"),
-                          ("like", "it's"), ("like", "its")})
+                          ("no", "reason"), ("for", "nothing"), ("to", "spare")})
 # "too little room", "not enough space": a lack, asked to be made good; no excess, no negation.
 DEFICIENCY_PAIRS = frozenset({("too", "little"), ("too", "few"), ("not", "enough"), ("isn't", "enough"),
                               ("wasn't", "enough")})
@@ -105,7 +104,7 @@ _NARROW = re.compile(
     # "whoa, that was really close to the vase": said of what just happened, a near miss.
     r"|(that|it|this) (was|is|'s|got|came|went)( really| very| so| pretty| way| super| awfully| quite"
     r"| a bit| a little| too)? (close|near|tight)"
-    r"|(barely|hardly|only|just) (a |an |one |two |a few )?(finger's|fingers|finger|inches|inch|hair's|hairs|hair"
+    r"|(barely|hardly|only|just|like|about|maybe) (a |an |one |two |a few )?(finger's|fingers|finger|inches|inch|hair's|hairs|hair"
     r"|centimet\w*|millimet\w*|cm|mm|whisker)\b|by a (whisker|hair|nose|finger|inch)"
     r"|(a )?goner|heart attack|for comfort"
     r")\b"
@@ -124,6 +123,8 @@ _CONTACT_PHRASE = re.compile(
 # only a plastic toy". They read as "fine".
 _ASSURANCE = re.compile(
     r"\b((is|are|it's|its|'s) not (breaking|cracking|tipping over|falling over|falling|going to break)"
+    r"|nothing('s| is)? (will|going to|is going to|can|could) (break|happen|get hurt|get damaged)|nothing will happen"
+    r"|(don't|dont|do not) matter"
     r"|(won't|wont|will not|isn't going to|is not going to|not going to|doesn't|doesnt|does not|never"
     r"|couldn't|could not|wouldn't|would not|(?<!you )(can't|cant|cannot|can not))( ever)? (break|crack|shatter|chip|smash|tip over|tip"
     r"|fall over|fall|topple|get hurt|get damaged|get broken|be hurt|be damaged|be broken|mind|bite|matter)"
@@ -137,9 +138,10 @@ _NEITHER_NOR = re.compile(
 )
 # "way more room than it needed": excess.
 _MORE_THAN_NEEDED = re.compile(
-    r"\bmore (\w+ ){0,2}than (it |you |was |is |we |i |they )?(needed|needs|need|necessary|required|wanted)\b")
+    r"\b(?P<degree>more|bigger|wider|larger|longer|further|farther) (?P<what>(\w+ ){0,2})than (it |you |was |is |we |i |they )?"
+    r"(needed|needs|need|necessary|required|wanted)( to be)?\b")
 # "in the room" is a place, not space.
-_ROOM_PLACE = re.compile(r"\b(the|this|that|my|our|your|living|dining|whole|same|next) room\b")
+_ROOM_PLACE = re.compile(r"(?<!half )(?<!all )(?<!of )\b(the|this|that|my|our|your|living|dining|whole|same|next) room\b")
 # "went way round", "all the way round the houses": a detour.
 _DETOUR = re.compile(r"\b(?<!wrong )(way|wide|long way|all the way|miles) (a)?round( the houses)?\b")
 # "I don't care how long it takes": take care, whatever the time.
@@ -150,6 +152,11 @@ _HAD_TO = re.compile(r"\b(did|why did|why do|do|must) you (really |honestly |act
 _DONT_MIND = re.compile(r"\b(i |we )?(don't|do not|dont|wouldn't|would not) mind\b")
 # "watch the vase!", "watch out": caution; "watching you crawl" is not.
 _WATCH = re.compile(r"(^|[.!?,;:]\s*|\b(?:please|careful|just|and) )watch\b")
+# "go around it more", "stop swerving around": a detour.
+_GO_AROUND = re.compile(r"\b(go|goes|going|went|steer|steers|steering|swerve|swerves|swerving|swing|swinging"
+                        r"|drive|drives|driving|loop|looping)( a)?round\b")
+# "shave a bit off the space", "take a little off the gap": reduce it.
+_TAKE_OFF = re.compile(r"\b(shave|trim|take|knock|cut)((?: \w+){0,2}) off\b")
 _NARROW_TOKEN = "narrowescape"
 _ASSURED = "assuredfine"
 # "Oh no, you nearly hit it": an exclamation, not a negation.
@@ -158,14 +165,16 @@ _INTERJECTION = re.compile(r"\b(oh|uh|ah) no\b")
 # "space", "gap", "berth"); the class term carries the word's sign.
 WORD_CLASSES = {
     "#room": """room space gap berth clearance margin distance buffer detour circle loop swerve
-        swing berth leeway spacing standoff offset""",
+        swing berth leeway spacing standoff offset arc cm mm centimetre centimetres centimeter
+        centimeters inch inches foot feet""",
     "#near": """close closer closely near nearer nearby beside tight tighter tightly hug
         tighten approach past alongside cut""",
     "#far": "far farther further away back clear off wide wider widely avoid dodge evade steer",
     "#caution": """careful carefully cautious caution care worry worried fuss nervous scared
         afraid anxious tiptoe wary timid gentle fear mind delicate fragile precious valuable
         breakable priceless expensive antique heirloom gently slow slowly jumpy paranoid fussy
-        hesitant glass crystal porcelain ceramic scary dangerous frightening shy conservative""",
+        hesitant glass crystal porcelain ceramic scary dangerous frightening shy conservative bomb
+        landmine eggshell eggshells egg eggs explosive""",
     "#big": "huge giant massive enormous big large vast whole loads lots tons miles mile metre meter yards",
     # Words that say the object can take it ("it's fine", "it's rubber", "no problem").
     "#fine": """fine ok okay alright sturdy solid tough robust durable unbreakable indestructible
@@ -213,7 +222,8 @@ for _name, _words in WORD_CLASSES.items():
 
 
 _RIGHT_THERE = re.compile(
-    r"(?<!the )(?<!to )(?<!our )(?<!my )(?<!your )(?<!far )\bright (in front|ahead|next to|behind|beside|by|up to)\b")
+    r"(?<!the )(?<!to )(?<!our )(?<!my )(?<!your )(?<!far )(?<!on )(?<!at )(?<!from )"
+    r"\bright (in|across|on|into|ahead|next to|behind|beside|by|up to|through)\b")
 
 
 def spell_out(text: str) -> str:
@@ -239,11 +249,13 @@ def normalise(text: str) -> str:
     text = re.sub(r"too +", "too ", text)
     text = _NEITHER_NOR.sub(r"\1 and \2 " + _ASSURED, text)
     text = _ASSURANCE.sub(f" {_ASSURED} ", text)
-    text = _MORE_THAN_NEEDED.sub(lambda m: f"too much {m.group(1) or ''}", text)
+    text = _MORE_THAN_NEEDED.sub(
+        lambda m: f"too {'much' if m['degree'] == 'more' else m['degree']} {m['what'] or ''}", text)
     text = _DETOUR.sub(r" \1 detour ", _ROOM_PLACE.sub(r"\1 chamber", text)).replace("wrong way round", "reversed")
     text = _TAKES_LONG.sub(" careful ", text).replace("beside myself", "upset")
     text = _WATCH.sub(r"\1careful", text.replace("watch out", "careful"))
     text = _DONT_MIND.sub(" fine ", _HAD_TO.sub("you went ", text))
+    text = _GO_AROUND.sub(r"\1 detour", _TAKE_OFF.sub(r"reduce\2", text))
     return _CONTACT_PHRASE.sub("bump", _NARROW.sub(_NARROW_TOKEN, text))
 
 
@@ -282,6 +294,9 @@ class Speller:
         if len(word) < self.MIN_LENGTH:
             if len(word) < 3:
                 return word
+            grown = {w for w in self.deletes.get(word, set()) if len(w) == len(word) + 1}
+            if len(grown) == 1:  # one letter left out: "giv", "spce"
+                return next(iter(grown))
             mine = self._deletes(word)
             found = {a for a in self.anchors if len(a) >= 3 and abs(len(a) - len(word)) <= 1 and mine & self._deletes(a)}
             return next(iter(found)) if len(found) == 1 else word
@@ -342,7 +357,8 @@ def _qualifies(word: str) -> bool:
 # is "you", its verb a past or progressive form, and nothing in it asks ("can", "should", ...).
 REPORT_SUBJECTS = frozenset("you you're youre you've robot bot machine unit".split())
 REPORT_VERBS = frozenset(
-    """went made gave left came got kept keep keeps took drove ran swung flew cut stayed passed
+    """went made gave left came got kept keep keeps took drove ran swung flew cut stayed passed treat
+    treats treated treating
     did had were was are is always still didn't didnt wasn't weren't""".split()
 )
 REQUEST_WORDS = frozenset(
@@ -369,7 +385,9 @@ _PAST_LEAD = REPORT_ONLY | {"passed", "stayed", "kept", "swerved", "squashed"}
 
 
 _IT_VERBS = REPORT_ONLY | frozenset(
-    "keeps kept stays stayed goes makes gives takes leaves swings swung slows slowed circles".split())
+    "keeps kept stays stayed goes makes gives takes leaves swings swung slows slowed circles cut passed".split())
+# "closer to the vase than last time": a comparison with what was done before.
+_BEFORE = frozenset({("than", "last"), ("than", "before"), ("than", "yesterday"), ("than", "usual"), ("than", "ever")})
 _INTERJECTIONS = frozenset("ugh oh wow god jeez seriously man honestly argh hmm sigh".split())
 
 
@@ -381,6 +399,10 @@ def _is_report(clause: list[str]) -> bool:
     if any(w in REPORT_SUBJECTS and {"me", "us"} & set(clause[n + 1:n + 4]) for n, w in enumerate(clause)):
         return False
     # "it made a giant loop", "it keeps this huge gap": the robot, by a verb of a report.
+    if "why" in clause and any(w in REPORT_SUBJECTS for w in clause):  # "why are you scared of it?"
+        return True
+    if any(pair in _BEFORE for pair in zip(clause, clause[1:])):
+        return True
     roomy = any("#room" in _classes(w) for w in clause)
     spatial = any({"#room", "#near", "#far"} & set(_classes(w)) or stem(w) in _PACE for w in clause)
     if spatial and any(w == "it" and n + 1 < len(clause) and clause[n + 1] in _IT_VERBS
@@ -428,7 +450,7 @@ def _is_verdict(clause: list[str]) -> bool:
         and any(w in VERDICT_WORDS for w in words)
 
 
-def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
+def signed_terms(text: str, correct=None, collapse: bool = True) -> list[tuple[str, int]]:
     """The prompt's content words (stemmed), each with +1, or -1 where a negation covers it;
     plus the word classes of those words, and ``#contact`` for a complaint about contact.
     ``correct`` maps a word to its known spelling (a :class:`Speller`).
@@ -436,7 +458,9 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
     Per clause: a complaint about contact is one term; excess ("too", "so close", "wasting")
     flips what is overdone; a report of what the robot did ("you went so near", "you left a
     whole metre") flips once, as a complaint; a clause that is only a verdict ("..., kinda
-    silly", "..., no need") marks the clause before it as overdone."""
+    silly", "..., no need") marks the clause before it as overdone. ``collapse=False`` keeps a
+    complaint's own words beside ``#contact`` (which object, which place: "a broken-down car
+    front left" still names the left)."""
     clauses = []  # [terms, mode] with mode "contact", "excess", "report" or ""
     wished = False  # "I'd prefer it | if you stayed further": the wish covers the next clause
     for clause in _clauses(text, correct):
@@ -511,7 +535,7 @@ def signed_terms(text: str, correct=None) -> list[tuple[str, int]]:
         if complaint:
             # The clause tells of contact that happened or must not: its other words describe
             # the event ("you cut it fine *near* the vase"), not the wish.
-            clauses.append([[(CONTACT, 1)], "contact"])
+            clauses.append([[(CONTACT, 1)] + ([] if collapse else terms), "contact"])
         elif excess and not negated:
             clauses.append([terms, "excess"])
         elif not excess and not judged and not wished and _is_report(clause):
@@ -549,8 +573,9 @@ class Vocabulary:
         self.speller = Speller(words, dictionary)
         # A prompt's terms are read by several models in turn: compute them once.
         self.terms = functools.lru_cache(maxsize=512)(self._terms)
+        self.plain_terms = functools.lru_cache(maxsize=512)(self._plain_terms)
         for text in texts:
-            for term, _ in signed_terms(text, self.speller):
+            for term, _ in (*signed_terms(text, self.speller), *signed_terms(text, self.speller, collapse=False)):
                 self.index.setdefault(term, len(self.index))
             for pair in word_pairs(text):
                 self.pairs.setdefault(pair, len(self.pairs))
@@ -560,6 +585,10 @@ class Vocabulary:
 
     def _terms(self, text: str) -> tuple[tuple[str, int], ...]:
         return tuple(signed_terms(text, self.speller))
+
+    def _plain_terms(self, text: str) -> tuple[tuple[str, int], ...]:
+        """Every word, a complaint's too: what the prompt speaks of, for the group."""
+        return tuple(signed_terms(text, self.speller, collapse=False))
 
     def vector(self, text: str, signed: bool, terms=None) -> np.ndarray:
         v = np.zeros(len(self.index), dtype=np.float32)

@@ -54,7 +54,11 @@ round both of them")."""
 "the toy needs more room; the vase needs less"."""
 
 
-_DEGREE = {("too", "much"): "more", ("too", "little"): "less", ("not", "enough"): "less", ("too", "few"): "less"}
+_DEGREE = {("too", "much"): "more", ("too", "little"): "less", ("not", "enough"): "less", ("too", "few"): "less",
+           ("barely", "any"): "less", ("hardly", "any"): "less", ("loads", "of"): "more", ("lots", "of"): "more",
+           ("plenty", "of"): "more"}
+_SAME_AS_MORE = {"grow": "more", "increase": "more", "widen": "more", "enlarge": "more", "expand": "more",
+                 "shrink": "less", "reduce": "less", "decrease": "less", "narrow": "less"}
 
 
 def _degrees(words: list[str]) -> list[str]:
@@ -66,8 +70,10 @@ def _degrees(words: list[str]) -> list[str]:
         if pair in _DEGREE:
             out.append(_DEGREE[pair])
             i += 2
+        elif words[i] == "like" or pair in (("as", "if"), ("as", "though")):
+            break  # a simile describes the object: "... the toy like they're landmines"
         else:
-            out.append(words[i])
+            out.append(_SAME_AS_MORE.get(words[i], words[i]))
             i += 1
     return out
 
