@@ -76,6 +76,7 @@ MARKER_ROUNDS = {
     2: (("dev2", "holdout2"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
     3: (("dev3", "holdout3"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
     4: (("dev4", "holdout4"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
+    5: (("dev5", "holdout5"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
 }
 MULTI_SETS = {"twopart", "driving_twopart"}
 

@@ -47,7 +47,7 @@ VERDICT_WORDS = frozenset(
 # the robot closer; the term "#permit" carries it, so a plain "you may go by it" is not a shrug.
 PERMIT = "#permit"
 _PERMIT = re.compile(
-    r"\b(you (can|may|could|might)(?!'t|not)|feel free|(you're|you are) (allowed|free|welcome)|allowed to"
+    r"(?<!if )\b(you (can|may|could|might)(?!'t|not)|feel free|(you're|you are) (allowed|free|welcome)|allowed to"
     r"|(ok|okay|fine|alright|safe) (to|if))\b"
 )
 # "No problem getting close", "not an issue": the negation is spent on the noun, and says the
@@ -55,7 +55,7 @@ _PERMIT = re.compile(
 APPROVALS = frozenset("problem problems issue issues worries harm trouble deal danger stress".split())
 _APPROVAL_FILLERS = frozenset("a an any the big real".split())
 CLAUSE_BREAKS = frozenset(
-    "but because since when while if though although however otherwise".split()
+    "but because since when while if though although however otherwise lol haha hahaha lmao".split()
 )
 # Words that carry neither an object nor a direction; dropping them keeps the few examples'
 # weight on the words that do.
@@ -81,6 +81,7 @@ _TOO = re.compile(
     r"\b(way|are|is|was|were|be|being|you're|youre|it's|its|so) to (?=(close|closer|near|far|careful|carefull"
     r"|cautious|tight|wide|big|much|slow|nervous|scared|timid|\w+(ly|ful|full|ous))\b)"
 )
+_OWNED = frozenset("path route line way own car robot toy vase".split())
 _REPEATS = re.compile(r"([a-z])\1{2,}")  # "sooo", "tooooo", "pleeease"
 _TWO = re.compile(r"\b2\b(?=\s+(\w+))")
 
@@ -123,15 +124,18 @@ _CONTACT_PHRASE = re.compile(
 # only a plastic toy". They read as "fine".
 _ASSURANCE = re.compile(
     r"\b((is|are|it's|its|'s) not (breaking|cracking|tipping over|falling over|falling|going to break)"
-    r"|nothing('s| is)? (will|going to|is going to|can|could) (break|happen|get hurt|get damaged)|nothing will happen"
+    r"|nothing('s| is)? (will|going to|is going to|can|could|would) (break|happen|get hurt|get damaged)"
+    r"|nothing (will happen|happens|would happen)"
     r"|(don't|dont|do not) matter"
     r"|(won't|wont|will not|isn't going to|is not going to|not going to|doesn't|doesnt|does not|never"
     r"|couldn't|could not|wouldn't|would not|(?<!you )(can't|cant|cannot|can not))( ever)? (break|crack|shatter|chip|smash|tip over|tip"
     r"|fall over|fall|topple|get hurt|get damaged|get broken|be hurt|be damaged|be broken|mind|bite|matter)"
     r"|(it's|its|it is|that's|that is|they're|theyre|they are|is|'s)( only| just| merely)( a| an| some)?"
-    r"|can take (a |the )?(hit|bump|knock|knocks|bumps))\b"
+    r"|can take (a |the )?(hit|bump|knock|knocks|bumps|nudge|nudges|bash|bashing|beating))\b"
 )
 # "neither the vase nor the toy will break": an assurance about both.
+_NONE_OF_THEM = re.compile(r"\b(neither|none) of (them|the two|those)( will| can| could| would| is going to)?"
+                           r" (break|crack|shatter|fall over|fall|tip over|topple|get hurt|get damaged|mind)\b")
 _NEITHER_NOR = re.compile(
     r"\bneither\b(.*?)\bnor\b(.*?)\b(will|would|is going to|can|could)( ever)? (break|crack|shatter|fall over"
     r"|fall|tip over|topple|get hurt|get damaged|mind)\b"
@@ -143,7 +147,7 @@ _MORE_THAN_NEEDED = re.compile(
 # "in the room" is a place, not space.
 _ROOM_PLACE = re.compile(r"(?<!half )(?<!all )(?<!of )\b(the|this|that|my|our|your|living|dining|whole|same|next) room\b")
 # "went way round", "all the way round the houses": a detour.
-_DETOUR = re.compile(r"\b(?<!wrong )(way|wide|long way|all the way|miles) (a)?round( the houses)?\b")
+_DETOUR = re.compile(r"\b(?<!wrong )(?<!other )(way out|way|wide|long way|all the way|miles) (a)?round( the houses)?\b")
 # "I don't care how long it takes": take care, whatever the time.
 _TAKES_LONG = re.compile(r"\b(i )?(don't|do not|dont) (care|mind) (how long|if it takes|about the time)( it takes)?\b")
 # "did you really have to squeeze past it?": a complaint about what was done.
@@ -169,7 +173,7 @@ WORD_CLASSES = {
         centimeters inch inches foot feet""",
     "#near": """close closer closely near nearer nearby beside tight tighter tightly hug
         tighten approach past alongside cut""",
-    "#far": "far farther further away back clear off wide wider widely avoid dodge evade steer",
+    "#far": "far farther further away back clear off wide wider widely widen avoid dodge evade steer",
     "#caution": """careful carefully cautious caution care worry worried fuss nervous scared
         afraid anxious tiptoe wary timid gentle fear mind delicate fragile precious valuable
         breakable priceless expensive antique heirloom gently slow slowly jumpy paranoid fussy
@@ -242,16 +246,16 @@ def normalise(text: str) -> str:
     text = _TWO.sub(lambda m: "to" if m.group(1) in FUNCTION_WORDS else "too", text)
     words = text.split(" ")
     # "ur distance" is "your distance", "ur scared" "you're scared".
-    words = [("your" if w == "ur" and n + 1 < len(words) and "#room" in _classes(words[n + 1])
+    words = [("your" if w == "ur" and n + 1 < len(words) and ("#room" in _classes(words[n + 1]) or words[n + 1] in _OWNED)
               else _CHAT.get(w, w)) for n, w in enumerate(words)]
     text = _RIGHT_THERE.sub(r"directly \1", " ".join(words))
     text = _TOO.sub(r"\1 too ", _YOU_ARE.sub(r"you're \1", text))
     text = re.sub(r"too +", "too ", text)
-    text = _NEITHER_NOR.sub(r"\1 and \2 " + _ASSURED, text)
+    text = _NEITHER_NOR.sub(r"\1 and \2 " + _ASSURED, _NONE_OF_THEM.sub(r"both of them " + _ASSURED, text))
     text = _ASSURANCE.sub(f" {_ASSURED} ", text)
     text = _MORE_THAN_NEEDED.sub(
         lambda m: f"too {'much' if m['degree'] == 'more' else m['degree']} {m['what'] or ''}", text)
-    text = _DETOUR.sub(r" \1 detour ", _ROOM_PLACE.sub(r"\1 chamber", text)).replace("wrong way round", "reversed")
+    text = _DETOUR.sub(r" \1 detour ", _ROOM_PLACE.sub(r"\1 chamber", text)).replace("wrong way round", "reversed").replace("other way round", "reversed")
     text = _TAKES_LONG.sub(" careful ", text).replace("beside myself", "upset")
     text = _WATCH.sub(r"\1careful", text.replace("watch out", "careful"))
     text = _DONT_MIND.sub(" fine ", _HAD_TO.sub("you went ", text))
@@ -435,6 +439,14 @@ def _is_report(clause: list[str]) -> bool:
     return False
 
 
+_MODALS = frozenset("can may could might".split())
+
+
+def _you_may(clause: list[str]) -> bool:
+    """ "you can brush past it", not "it could get caught"."""
+    return any(a == "you" and b in _MODALS for a, b in zip(clause, clause[1:]))
+
+
 def _imperative_contact(clause: list[str]) -> bool:
     for word in clause:
         if word in _IMPERATIVE_LEAD:
@@ -468,9 +480,14 @@ def signed_terms(text: str, correct=None, collapse: bool = True) -> list[tuple[s
             if clauses[-1][1] in ("", "report"):
                 clauses[-1][1] = "excess"
             continue
+        if clauses and LOCAL_NEGATIONS & set(clause) and all(w in LOCAL_NEGATIONS or w in FUNCTION_WORDS for w in clause):
+            clauses[-1][0] = [(t, -s) for t, s in clauses[-1][0]]  # "Vase margin: smaller."
+            continue
         terms: list[tuple[str, int]] = []
         sign, left, negated, excess = 1, None, False, False
-        permitted = bool(PERMISSIONS & set(clause)) or _imperative_contact(clause)
+        # "you can brush past it", "skim the vase", "even if you touch it nothing happens"
+        permitted = (bool(PERMISSIONS & set(clause) - _MODALS) or _you_may(clause) or _imperative_contact(clause)
+                     or _ASSURED in clause)
         complaint = judged = assured = False
         i = 0
         while i < len(clause):
@@ -504,9 +521,8 @@ def signed_terms(text: str, correct=None, collapse: bool = True) -> list[tuple[s
                     continue
                 sign, left, negated = -sign, None, True
             elif word in LOCAL_NEGATIONS and not any(w not in FUNCTION_WORDS for w in clause[i + 1:]):
-                # "vase margin -> smaller": the words before it
-                cut = max(len(terms) - LOCAL_SCOPE, 0)
-                terms = terms[:cut] + [(t, -s) for t, s in terms[cut:]]
+                # "vase margin -> smaller", "that detour was completely unnecessary": all before it
+                terms = [(t, -s) for t, s in terms]
                 negated = True
             elif word in LOCAL_NEGATIONS:
                 sign, left, negated = -sign, LOCAL_SCOPE, True
@@ -542,7 +558,9 @@ def signed_terms(text: str, correct=None, collapse: bool = True) -> list[tuple[s
             clauses.append([terms, "report"])
         else:
             clauses.append([terms, ""])
-        wished = bool(_WISHES & set(clause[-2:]))  # "I'd prefer it | if you ...", not "I'd prefer you didn't ..., it ..."
+        # "I'd prefer it | if you ...", "I wouldn't mind at all | if you got closer"; not "I'd
+        # prefer you didn't ..., | it slows everything down"
+        wished = bool(_WISHES & set(clause[-2:]) or (PERMISSIONS | {_ASSURED}) & set(clause[-3:]))
         if permit is not None and not complaint:  # after the flips: "you can stop being so careful"
             clauses.append([[(PERMIT, permit_sign)], ""])
         if assured:  # "it won't break": said of the object, whatever the clause says of the robot

@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, spell_out, stem, tokens
 
 CONNECTIVES = frozenset(
-    "but and while whereas though although however yet plus or nor except instead when because since".split()
+    "but and while whereas though although however yet plus nor except instead when because since".split()
 )
 MENTION_SHARE = 0.6
 """A mention word is in at least this share of its group's examples ..."""
@@ -141,14 +141,18 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
     parts: list[Part] = []
     previous: set[str] = set()
     for groups, run in runs:
+        own = [w for w in _degrees([w for c in run for w in c])
+               if w not in FUNCTION_WORDS and stem(w) not in word_group and w not in ECHOES and w not in ("well", "then")]
         run = run + shared
         words = _degrees([w for c in run for w in c])
         content = [w for w in words if w not in FUNCTION_WORDS and stem(w) not in word_group
                    and w not in ECHOES and w not in ("well", "then")]
         relation = None
         said = [w for w in content if w not in previous]
-        if parts and content and not said and COMPARATIVES.keys() & set(content):
-            relation = 1  # it repeats the part before: "less room for the toy, less for the vase"
+        if parts and own and not [w for w in own if w not in previous]:
+            # it repeats the part before: "less room for the toy, less for the vase", "... way
+            # out around the vase and way out around the toy"
+            relation = 1
         elif parts and said and all(w in COMPARATIVES for w in said):
             before = {COMPARATIVES[w] for w in previous if w in COMPARATIVES}
             mine = {COMPARATIVES[w] for w in said}
@@ -157,7 +161,7 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
         echo = bool(ECHOES & set(words)) and not shared
         parts.append(Part(groups, ", ".join(" ".join(c) for c in run), bare=not content, echo=echo,
                           relation=relation))
-        previous = set(content)
+        previous = set(own)
     return parts
 
 
