@@ -49,7 +49,7 @@ from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, stem, token
 from chatmpc_plugins.extractors.sbert.parts import naming_clauses, report_clauses, split
 
 DATA = Path(__file__).parent / "sbert" / "data"
-_SAME_THING = frozenset("it it's he he's she she's they they're which that who".split())
+_SAME_THING = frozenset("it it's he he's she she's they they're which that who one".split())
 
 
 class SbertKnnParams(Params):

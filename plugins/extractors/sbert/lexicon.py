@@ -161,6 +161,8 @@ _GO_AROUND = re.compile(r"\b(go|goes|going|went|steer|steers|steering|swerve|swe
                         r"|drive|drives|driving|loop|looping)( a)?round\b")
 # "shave a bit off the space", "take a little off the gap": reduce it.
 _TAKE_OFF = re.compile(r"\b(shave|trim|take|knock|cut)((?: \w+){0,2}) off\b")
+# "cut it close all you like": a permission.
+_AS_YOU_LIKE = re.compile(r"\b(all|as much as|as close as|as near as|if|as) you (like|want|please)\b")
 _NARROW_TOKEN = "narrowescape"
 _ASSURED = "assuredfine"
 # "Oh no, you nearly hit it": an exclamation, not a negation.
@@ -172,7 +174,7 @@ WORD_CLASSES = {
         swing berth leeway spacing standoff offset arc cm mm centimetre centimetres centimeter
         centimeters inch inches foot feet""",
     "#near": """close closer closely near nearer nearby beside tight tighter tightly hug
-        tighten approach past alongside cut""",
+        tighten approach alongside cut""",
     "#far": "far farther further away back clear off wide wider widely widen avoid dodge evade steer",
     "#caution": """careful carefully cautious caution care worry worried fuss nervous scared
         afraid anxious tiptoe wary timid gentle fear mind delicate fragile precious valuable
@@ -259,6 +261,7 @@ def normalise(text: str) -> str:
     text = _TAKES_LONG.sub(" careful ", text).replace("beside myself", "upset")
     text = _WATCH.sub(r"\1careful", text.replace("watch out", "careful"))
     text = _DONT_MIND.sub(" fine ", _HAD_TO.sub("you went ", text))
+    text = _AS_YOU_LIKE.sub(" fine ", text)
     text = _GO_AROUND.sub(r"\1 detour", _TAKE_OFF.sub(r"reduce\2", text))
     return _CONTACT_PHRASE.sub("bump", _NARROW.sub(_NARROW_TOKEN, text))
 
@@ -319,19 +322,28 @@ def _conjunction(words: list[str], i: int, clause: list[str]) -> bool:
 
 
 def _clauses(text: str, correct=None):
+    for clause, _ in _clauses_after(text, correct):
+        yield clause
+
+
+def _clauses_after(text: str, correct=None):
+    """The clauses, each with the word that ended the one before ("if", ",", "but", ...)."""
     clause: list[str] = []
     words = tokens(text)
+    after = ""
     for i, token in enumerate(words):
         if correct is not None and token not in FUNCTION_WORDS:
             token = correct(token)
         if token in ".,;:!?" or token in CLAUSE_BREAKS or _conjunction(words, i, clause):
             if clause:
-                yield clause
+                yield clause, after
+                after = ""
             clause = []
+            after = token if token in CLAUSE_BREAKS else (after or token)
         else:
             clause.append(token)
     if clause:
-        yield clause
+        yield clause, after
 
 
 def _classes(word: str) -> list[str]:
@@ -371,7 +383,7 @@ REQUEST_WORDS = frozenset(
 )
 # The verbs of a report say that it is one, nothing about the direction.
 REPORT_ONLY = frozenset("went made gave came got kept took drove ran swung flew had did".split())
-_REPORT_SKIP = frozenset("really just always still totally completely so all actually literally like".split())
+_REPORT_SKIP = frozenset("really just always still totally completely so all actually literally like sort kind of kinda".split())
 # An imperative contact verb permits the contact: "skim the vase", "brush past it".
 _IMPERATIVE_LEAD = frozenset("please just go ahead and then ok okay".split())
 
@@ -475,13 +487,17 @@ def signed_terms(text: str, correct=None, collapse: bool = True) -> list[tuple[s
     front left" still names the left)."""
     clauses = []  # [terms, mode] with mode "contact", "excess", "report" or ""
     wished = False  # "I'd prefer it | if you stayed further": the wish covers the next clause
-    for clause in _clauses(text, correct):
+    for clause, after in _clauses_after(text, correct):
+        wished = wished and after == "if"
         if clauses and _is_verdict(clause):
             if clauses[-1][1] in ("", "report"):
                 clauses[-1][1] = "excess"
             continue
         if clauses and LOCAL_NEGATIONS & set(clause) and all(w in LOCAL_NEGATIONS or w in FUNCTION_WORDS for w in clause):
-            clauses[-1][0] = [(t, -s) for t, s in clauses[-1][0]]  # "Vase margin: smaller."
+            # "Vase margin: smaller."; after a complaint of excess ("... was too big, reduce
+            # please") it says the same as the complaint
+            if clauses[-1][1] not in ("excess", "contact"):
+                clauses[-1][0] = [(t, -s) for t, s in clauses[-1][0]]
             continue
         terms: list[tuple[str, int]] = []
         sign, left, negated, excess = 1, None, False, False
@@ -527,9 +543,9 @@ def signed_terms(text: str, correct=None, collapse: bool = True) -> list[tuple[s
             elif word in LOCAL_NEGATIONS:
                 sign, left, negated = -sign, LOCAL_SCOPE, True
                 judged = judged or word.startswith(("unnecessar", "needless"))
-            elif stem(word) == stem(_NARROW_TOKEN) or (stem(word) in _CONTACT_STEMS and not (permitted and sign > 0)):
+            elif (stem(word) == stem(_NARROW_TOKEN) and not (permitted and sign > 0)) or (stem(word) in _CONTACT_STEMS and not (permitted and sign > 0)):
                 complaint = True
-            elif stem(word) in _CONTACT_STEMS:  # permitted: "you can brush past it"
+            elif stem(word) in _CONTACT_STEMS or stem(word) == stem(_NARROW_TOKEN):  # permitted: "you can brush past it"
                 terms += [(stem(word), sign), ("#near", sign)]
             elif word == _ASSURED:
                 assured = True

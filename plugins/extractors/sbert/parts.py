@@ -15,7 +15,7 @@ import re
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, spell_out, stem, tokens
+from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, REPORT_ONLY, spell_out, stem, tokens
 
 CONNECTIVES = frozenset(
     "but and while whereas though although however yet plus nor except instead when because since".split()
@@ -142,11 +142,12 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
     previous: set[str] = set()
     for groups, run in runs:
         own = [w for w in _degrees([w for c in run for w in c])
-               if w not in FUNCTION_WORDS and stem(w) not in word_group and w not in ECHOES and w not in ("well", "then")]
+               if w not in FUNCTION_WORDS and stem(w) not in word_group and w not in ECHOES and w not in ("well", "then")
+               and w not in REPORT_ONLY]
         run = run + shared
         words = _degrees([w for c in run for w in c])
         content = [w for w in words if w not in FUNCTION_WORDS and stem(w) not in word_group
-                   and w not in ECHOES and w not in ("well", "then")]
+                   and w not in ECHOES and w not in ("well", "then") and w not in REPORT_ONLY]
         relation = None
         said = [w for w in content if w not in previous]
         if parts and own and not [w for w in own if w not in previous]:
