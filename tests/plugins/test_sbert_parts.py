@@ -1,8 +1,9 @@
 """sbert_knn on prompts as people say them: complaints, two-part requests, questions asked back.
 
 The lexicon and part tests run on a hashed bag-of-words stand-in for the sentence model; the
-"real" ones load the packaged all-MiniLM-L6-v2 once per session. The last test scores the
-hold-out sets (tests/data/*_markers_holdout.tsv) and keeps the levels docs/intents.md reports.
+"real" ones load the packaged all-MiniLM-L6-v2 once per session. One test scores the hold-out
+sets of every round (tests/data/*_markers_holdout*.tsv) and keeps the levels docs/intents.md
+reports.
 """
 
 from pathlib import Path
@@ -91,10 +92,22 @@ def test_the_speller_fixes_only_words_the_dictionary_does_not_know():
         ("you went so near the toy, no need", "#near", -1),
         ("u went sooo near the vase", "#near", -1),  # repeated letters
         ("Your way to carefull around the toy", "#caution", -1),  # "you're way too careful"
+        ("closer to the vase than last time, scary", "#near", -1),  # a comparison with before
+        ("why r u scared of the toy", "#caution", -1),  # a rhetorical "why"
+        ("I'd prefer it if you stayed further from the vase", "#far", 1),  # the wish reaches its if-clause
+        ("I'd prefer you didn't give the vase so much space, it slows everything down", "#caution", -1),
+        # verdicts on what came before
+        ("vase margin -> smaller", "#room", -1),
+        ("Vase margin: smaller.", "#room", -1),
+        ("The distance from the toy was too big, reduce please.", "#room", -1),
+        ("That detour around the vase was completely unnecessary.", "#room", -1),
+        ("near the toy is not fine", "#near", -1),
+        ("give the vase 20 cm more", "#room", 1),
+        ("how many toys are in the room", "#room", None),  # a place, not space
     ],
 )
 def test_reports_and_verdicts_read_as_the_complaints_they_are(prompt, term, sign):
-    assert dict(signed_terms(prompt, Speller({"careful"})))[term] == sign
+    assert dict(signed_terms(prompt, Speller({"careful"}))).get(term) == sign
 
 
 @pytest.mark.parametrize(
@@ -108,6 +121,12 @@ def test_reports_and_verdicts_read_as_the_complaints_they_are(prompt, term, sign
         ("the vase won't break, so go right by it", False),  # an assurance, not a complaint
         ("it's not going to tip over", False),
         ("Skim the vase.", False),  # an imperative contact verb permits it
+        ("As for the toy, cut it close all you like", False),
+        ("even if you touch it nothing happens", False),
+        ("you can go right over it", False),
+        ("there was barely a finger's width between you", True),
+        ("it drove rite past the toy like a centimetre away", True),
+        ("it has small pieces that could get caught", True),  # "could" is no permission
     ],
 )
 def test_contact_damage_and_assurances(prompt, complaint):
@@ -159,6 +178,16 @@ def test_clauses_about_all_of_them_echoes_and_repeats():
     assert same[1].echo and not same[0].echo
     assert split("less room for the toy, less for the vase too", mentions)[1].relation == 1
     assert [set(p.groups) for p in split("The toy's rubber and the vase is stone", mentions)] == [{1}, {0}]
+
+
+def test_reports_found_in_clauses_of_their_own_do_not_give_way():
+    from chatmpc_core.intents import IntentSpec, combine
+
+    front = IntentSpec(name="front", marker={"front": 1}, yields_to=["left"])
+    left = IntentSpec(name="left", marker={"left": 1})
+    assert combine("ahead, on the left", [front, left], [front, left], 0.9).marker == {"left": 1}
+    both = combine("a bus ahead and a bike on the left", [front, left], [front, left], 0.9, yielding=False)
+    assert both.marker == {"front": 1, "left": 1} and both.understood
 
 
 def test_a_prompt_is_cut_where_a_second_report_may_begin():
@@ -295,25 +324,31 @@ def test_an_intents_file_lists_its_own_out_of_scope_prompts(minilm, tmp_path):
 
 
 def _score(extractor, name, parameters):
-    samples = read_dataset(DATA / f"{name}_markers_holdout.tsv", None, {p.name for p in parameters})
+    samples = []
+    for path in sorted(DATA.glob(f"{name}_markers_holdout*.tsv")):
+        samples += read_dataset(path, None, {p.name for p in parameters})
+    assert len(samples) >= 40, name
     return evaluate_extractor(extractor, samples, [p.name for p in parameters])
 
 
-def test_the_held_out_prompts_keep_the_measured_levels(navigation, driving):
-    """The hold-out figures of docs/intents.md as floors. The issue's targets are met for the
-    navigation prompts (in scope >= 95 %, single-component wrong sign <= 2 %), out-of-scope
-    rejection (>= 90 %) and two-part exact match (>= 80 %); not for two-part wrong signs (9.4 %
-    measured, target <= 5 %) or driving in scope (90.9 %, target >= 95 %; the misses are
-    rejections, never a wrong obstacle)."""
+def test_the_held_out_prompts_of_every_round_keep_their_levels(navigation, driving):
+    """Every round's hold-out split was scored once, at the end of that round's changes (the
+    numbers docs/intents.md reports); since then each is development data. Pooled over rounds 1-5
+    (405 navigation, 170 two-part, 234 driving, 46 two-place prompts) the extractor gets 97.8 %,
+    95.9 %, 100 % and 91.3 % exactly right with 0, 1, 0 and 0 wrong signs: these floors keep it
+    there."""
     nav = _score(navigation, "navigation", NAVIGATION)
     two = _score(navigation, "twopart", NAVIGATION)
     drv = _score(driving, "driving", DRIVING)
-    assert nav["accuracy"] >= 0.95 and nav["markers"]["single"]["wrong_sign"] <= 0.02, nav["errors"]
-    assert drv["accuracy"] >= 0.90 and drv["markers"]["single"]["wrong_sign"] == 0.0, drv["errors"]
+    places = _score(driving, "driving_twopart", DRIVING)
+    assert nav["accuracy"] >= 0.95 and nav["markers"]["single"]["wrong_sign"] <= 0.01, nav["errors"]
+    assert drv["accuracy"] >= 0.98 and drv["markers"]["single"]["wrong_sign"] == 0.0, drv["errors"]
     for r in (nav, drv):
-        assert r["rejection_rate"] >= 0.90, r["errors"]
-    assert two["markers"]["multi"]["exact_match"] >= 0.80, two["errors"]
-    assert two["markers"]["multi"]["wrong_sign"] <= 0.10, two["errors"]
+        assert r["rejection_rate"] >= 0.95, r["errors"]
+    assert two["markers"]["multi"]["exact_match"] >= 0.93, two["errors"]
+    assert two["markers"]["multi"]["wrong_sign"] <= 0.02, two["errors"]
+    assert places["markers"]["multi"]["exact_match"] >= 0.85, places["errors"]
+    assert places["markers"]["multi"]["wrong_sign"] == 0.0, places["errors"]
 
 
 @pytest.mark.parametrize("prompt, marker", [
