@@ -70,13 +70,15 @@ def alternatives(intents: Path, table: Path) -> dict[str, list[str]]:
 
 # Full-marker sets (tests/data/<name>_markers_<split>.tsv) by round and domain. Each round was
 # written apart from the extractor before the changes tuned on its dev split; its hold-out split
-# was scored once, at their end, and became development data for the next round.
+# was scored once, at their end, and became development data for the next round. Round 6 is a
+# hold-out split only: the extractor tuned on rounds 1-5, measured once.
 MARKER_ROUNDS = {
     1: (("dev", "holdout"), {"navigation": ["navigation", "twopart"], "driving": ["driving"]}),
     2: (("dev2", "holdout2"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
     3: (("dev3", "holdout3"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
     4: (("dev4", "holdout4"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
     5: (("dev5", "holdout5"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
+    6: ((None, "holdout6"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
 }
 MULTI_SETS = {"twopart", "driving_twopart"}
 
@@ -118,7 +120,9 @@ def run_markers(args) -> list[dict]:
     from chatmpc_core.evaluation import evaluate
 
     (dev, holdout), marker_sets = MARKER_ROUNDS[args.round]
-    splits = [dev, holdout] if args.holdout else [dev]
+    splits = [sp for sp in ([dev, holdout] if args.holdout else [dev]) if sp is not None]  # round 6: no dev split
+    if not splits:
+        raise SystemExit(f"round {args.round} has only a hold-out split: add --holdout")
     datasets = [ROOT / "tests" / "data" / f"{n}_markers_{sp}.tsv"
                 for d in (args.domain or marker_sets) for n in marker_sets[d] for sp in splits]
     ref_wall, ref_cpu = encoder_ms(datasets)
