@@ -49,6 +49,7 @@ from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, stem, token
 from chatmpc_plugins.extractors.sbert.parts import naming_clauses, report_clauses, split
 
 DATA = Path(__file__).parent / "sbert" / "data"
+_ASKING_ABOUT = frozenset("is are was were does do did what where which who whose when how".split())
 _SAME_THING = frozenset("it it's he he's she she's they they're which that who one".split())
 
 
@@ -295,6 +296,9 @@ class SbertKnnExtractor(IntentExtractor):
         named = list(naming_clauses(prompt, self.mentions, clf.vocab.speller))
         if len(named) != 1 or named[0] not in clf.pairs or clf.evidence(prompt, named[0]) < threshold:
             return p, p_none
+        words = tokens(prompt)
+        if words and words[0] in _ASKING_ABOUT and words[-1] == "?":
+            return p, p_none  # "Is the vase real porcelain?": a question about it, the none class decides
         up, down = clf.pairs[named[0]]
         p_up = clf.up(prompt, e, named[0])
         p = np.zeros_like(p)

@@ -162,7 +162,11 @@ _GO_AROUND = re.compile(r"\b(go|goes|going|went|steer|steers|steering|swerve|swe
 # "shave a bit off the space", "take a little off the gap": reduce it.
 _TAKE_OFF = re.compile(r"\b(shave|trim|take|knock|cut)((?: \w+){0,2}) off\b")
 # "cut it close all you like": a permission.
-_AS_YOU_LIKE = re.compile(r"\b(all|as much as|as close as|as near as|if|as) you (like|want|please)\b")
+_AS_YOU_LIKE = re.compile(r"\b(as (?:much|close|near|tight) as|all|if|as) you (like|want|please)\b")
+
+
+def _as_you_like(m: re.Match) -> str:
+    return f"{m[1]} fine" if m[1].startswith("as ") else " fine"  # "as close as you want": close, and fine
 _NARROW_TOKEN = "narrowescape"
 _ASSURED = "assuredfine"
 # "Oh no, you nearly hit it": an exclamation, not a negation.
@@ -261,7 +265,7 @@ def normalise(text: str) -> str:
     text = _TAKES_LONG.sub(" careful ", text).replace("beside myself", "upset")
     text = _WATCH.sub(r"\1careful", text.replace("watch out", "careful"))
     text = _DONT_MIND.sub(" fine ", _HAD_TO.sub("you went ", text))
-    text = _AS_YOU_LIKE.sub(" fine ", text)
+    text = _AS_YOU_LIKE.sub(_as_you_like, text)
     text = _GO_AROUND.sub(r"\1 detour", _TAKE_OFF.sub(r"reduce\2", text))
     return _CONTACT_PHRASE.sub("bump", _NARROW.sub(_NARROW_TOKEN, text))
 
@@ -363,7 +367,7 @@ _NOT_GRADABLE = frozenset(
 
 def _qualifies(word: str) -> bool:
     """A word "so" or "that" can intensify: "so close", "that careful", "so slowly"."""
-    if word in _NOT_GRADABLE or stem(word) in _NOT_GRADABLE:
+    if word in _NOT_GRADABLE or stem(word) in _NOT_GRADABLE or word in FUNCTION_WORDS:
         return False
     return bool(_classes(word)) or word.endswith(_SO_TARGET_SUFFIXES)
 
@@ -388,7 +392,7 @@ _REPORT_SKIP = frozenset("really just always still totally completely so all act
 _IMPERATIVE_LEAD = frozenset("please just go ahead and then ok okay".split())
 
 
-_WISHES = frozenset("i'd rather prefer wish want wanted hope would".split())
+_WISHES = frozenset("i'd rather prefer wish want wanted hope would better happier".split())
 _PACE = frozenset(stem(w) for w in "slow slows slowly tiptoe crawl crawls creep creeps".split())
 _WITNESS = frozenset("watching watched seeing saw".split())
 _VERDICTS = frozenset("fine ok okay alright good allowed safe acceptable cool great".split())
@@ -407,10 +411,22 @@ _BEFORE = frozenset({("than", "last"), ("than", "before"), ("than", "yesterday")
 _INTERJECTIONS = frozenset("ugh oh wow god jeez seriously man honestly argh hmm sigh".split())
 
 
+_MODAL_VERBS = frozenset("can could may might should must need needs have has will would shall ought".split())
+
+
+def _asks(clause: list[str]) -> bool:
+    """A wish or a request: "please", "I'd rather", or a modal with "you" ("can you", "you should"),
+    not any modal ("... and she will be mad")."""
+    if (REQUEST_WORDS - _MODAL_VERBS) & set(clause):
+        return True
+    return any((a in _MODAL_VERBS and b == "you") or (a == "you" and b in _MODAL_VERBS)
+               for a, b in zip(clause, clause[1:]))
+
+
 def _is_report(clause: list[str]) -> bool:
     # Not a wish or a permission, and not of what the robot does to the speaker ("you're
     # frightening me").
-    if REQUEST_WORDS & set(clause) or PERMISSIONS & set(clause):
+    if _asks(clause) or PERMISSIONS & set(clause):
         return False
     if any(w in REPORT_SUBJECTS and {"me", "us"} & set(clause[n + 1:n + 4]) for n, w in enumerate(clause)):
         return False
@@ -463,7 +479,7 @@ def _imperative_contact(clause: list[str]) -> bool:
     for word in clause:
         if word in _IMPERATIVE_LEAD:
             continue
-        return word in _CONTACT and stem(word) == word  # the bare verb
+        return word in _CONTACT and not word.endswith(("ing", "ed"))  # the bare verb: "skim", "shave"
     return False
 
 

@@ -61,6 +61,10 @@ _SAME_AS_MORE = {"grow": "more", "increase": "more", "widen": "more", "enlarge":
                  "shrink": "less", "reduce": "less", "decrease": "less", "narrow": "less"}
 
 
+_SIMILES = frozenset({("like", "it's"), ("like", "its"), ("like", "they're"), ("like", "theyre"), ("like", "it"),
+                      ("like", "they"), ("as", "if"), ("as", "though")})
+
+
 def _degrees(words: list[str]) -> list[str]:
     """ "too much" read as "more", "too little" as "less", for parts that say only that ("too
     much margin on the toy, too little on the vase")."""
@@ -70,7 +74,7 @@ def _degrees(words: list[str]) -> list[str]:
         if pair in _DEGREE:
             out.append(_DEGREE[pair])
             i += 2
-        elif words[i] == "like" or pair in (("as", "if"), ("as", "though")):
+        elif pair in _SIMILES:
             break  # a simile describes the object: "... the toy like they're landmines"
         else:
             out.append(_SAME_AS_MORE.get(words[i], words[i]))
