@@ -333,10 +333,10 @@ def _score(extractor, name, parameters):
 
 def test_the_held_out_prompts_of_every_round_keep_their_levels(navigation, driving):
     """Every round's hold-out split was scored once, at the end of that round's changes (the
-    numbers docs/intents.md reports); since then each is development data. Pooled over rounds 1-5
-    (405 navigation, 170 two-part, 234 driving, 46 two-place prompts) the extractor gets 97.8 %,
-    95.9 %, 100 % and 91.3 % exactly right with 0, 1, 0 and 0 wrong signs: these floors keep it
-    there."""
+    numbers docs/intents.md reports); since then rounds 1-5 are development data, rounds 6 and 7
+    were never tuned on. Pooled over rounds 1-7 (564 navigation, 242 two-part, 319 driving, 68
+    two-place prompts) the extractor gets 97.5 %, 94.2 %, 100 % and 92.6 % exactly right with 1,
+    2, 0 and 0 wrong signs: these floors keep it there."""
     nav = _score(navigation, "navigation", NAVIGATION)
     two = _score(navigation, "twopart", NAVIGATION)
     drv = _score(driving, "driving", DRIVING)
