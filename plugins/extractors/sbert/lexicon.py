@@ -96,12 +96,14 @@ _CONTACT_WORDS = """hit hitting bump bumping knock knocking clip clipping graze 
     crushing flatten flattening skim skimming shave shaving scratch scratching tip tipping
     whack bash ding break breaking broke broken shatter shattering shattered crack cracked
     damage damaged dent dented wreck wrecked destroy destroyed ruin ruined wobble wobbled wobbling
-    fell fall falling falls pieces smashed chipped trample trampled contact collision impact""".split()
+    fell fall falling falls pieces smashed chipped trample trampled contact collision impact bonk
+    bonked shove shoved scuff scuffed nick nicked clobber clobbered whacked""".split()
 PERMISSIONS = frozenset("can may could might ok okay fine alright allowed free safe welcome".split())
 # Idioms of a narrow escape, read as contact: "that was a close shave", "you cut it fine".
 _NARROW = re.compile(
     r"\b(near miss|near thing|close shave|close call|close one|cut it (really |very |a bit |too )?(fine|close)"
     r"|on top of|within an inch|(a |one )?hair(s|'s)? (away|breadth|width)|inches from|an inch from"
+    r"|(millimet\w*|centimet\w*|mm|cm) (from|away from|off)"
     # "whoa, that was really close to the vase": said of what just happened, a near miss.
     r"|(that|it|this) (was|is|'s|got|came|went)( really| very| so| pretty| way| super| awfully| quite"
     r"| a bit| a little| too)? (close|near|tight)"
@@ -189,7 +191,7 @@ WORD_CLASSES = {
     # Words that say the object can take it ("it's fine", "it's rubber", "no problem").
     "#fine": """fine ok okay alright sturdy solid tough robust durable unbreakable indestructible
         cheap harmless soft plastic rubber foam stone metal steel wooden wood concrete iron chill relax
-        relaxed calm""",
+        relaxed calm squishy squashy spongy bouncy fluffy plush""",
 }
 # "so close", "so careful", "such a huge gap": excess when "so" qualifies a word of a class.
 _SO_TARGET_SUFFIXES = ("ly", "ful", "ous")
@@ -265,7 +267,7 @@ def normalise(text: str) -> str:
     text = _TAKES_LONG.sub(" careful ", text).replace("beside myself", "upset")
     text = _WATCH.sub(r"\1careful", text.replace("watch out", "careful"))
     text = _DONT_MIND.sub(" fine ", _HAD_TO.sub("you went ", text))
-    text = _AS_YOU_LIKE.sub(_as_you_like, text)
+    text = _AS_YOU_LIKE.sub(_as_you_like, text).replace("while you're at it", "also")
     text = _GO_AROUND.sub(r"\1 detour", _TAKE_OFF.sub(r"reduce\2", text))
     return _CONTACT_PHRASE.sub("bump", _NARROW.sub(_NARROW_TOKEN, text))
 
@@ -312,6 +314,7 @@ class Speller:
             found = {a for a in self.anchors if len(a) >= 3 and abs(len(a) - len(word)) <= 1 and mine & self._deletes(a)}
             return next(iter(found)) if len(found) == 1 else word
         found = set().union(*(self.deletes.get(d, set()) for d in self._deletes(word)))
+        found = {f for f in found if not (word.startswith(f) and word[len(f):] in ("y", "s"))}  # "squishy" ≠ "squish"
         return next(iter(found)) if len(found) == 1 else word
 
 
@@ -392,7 +395,7 @@ _REPORT_SKIP = frozenset("really just always still totally completely so all act
 _IMPERATIVE_LEAD = frozenset("please just go ahead and then ok okay".split())
 
 
-_WISHES = frozenset("i'd rather prefer wish want wanted hope would better happier".split())
+_WISHES = frozenset("i'd rather prefer wish want wanted hope would better happier appreciate grateful".split())
 _PACE = frozenset(stem(w) for w in "slow slows slowly tiptoe crawl crawls creep creeps".split())
 _WITNESS = frozenset("watching watched seeing saw".split())
 _VERDICTS = frozenset("fine ok okay alright good allowed safe acceptable cool great".split())
@@ -586,7 +589,7 @@ def signed_terms(text: str, correct=None, collapse: bool = True) -> list[tuple[s
             clauses.append([[(CONTACT, 1)] + ([] if collapse else terms), "contact"])
         elif excess and not negated:
             clauses.append([terms, "excess"])
-        elif not excess and not judged and not wished and _is_report(clause):
+        elif not excess and not judged and not wished and after != "if" and _is_report(clause):
             clauses.append([terms, "report"])
         else:
             clauses.append([terms, ""])

@@ -61,6 +61,9 @@ _SAME_AS_MORE = {"grow": "more", "increase": "more", "widen": "more", "enlarge":
                  "shrink": "less", "reduce": "less", "decrease": "less", "narrow": "less"}
 
 
+# Verbs that say nothing of a direction by themselves ("you're giving the vase | and the toy way too
+# much room"): a part of only these says nothing of its own.
+_NO_DIRECTION = frozenset("giving give gives leaving leave leaves keeping making taking".split())
 _SIMILES = frozenset({("like", "it's"), ("like", "its"), ("like", "they're"), ("like", "theyre"), ("like", "it"),
                       ("like", "they"), ("as", "if"), ("as", "though")})
 
@@ -147,11 +150,11 @@ def split(text: str, mentions: dict[int, frozenset[str]], correct: Callable[[str
     for groups, run in runs:
         own = [w for w in _degrees([w for c in run for w in c])
                if w not in FUNCTION_WORDS and stem(w) not in word_group and w not in ECHOES and w not in ("well", "then")
-               and w not in REPORT_ONLY]
+               and w not in REPORT_ONLY and w not in _NO_DIRECTION]
         run = run + shared
         words = _degrees([w for c in run for w in c])
         content = [w for w in words if w not in FUNCTION_WORDS and stem(w) not in word_group
-                   and w not in ECHOES and w not in ("well", "then") and w not in REPORT_ONLY]
+                   and w not in ECHOES and w not in ("well", "then") and w not in REPORT_ONLY and w not in _NO_DIRECTION]
         relation = None
         said = [w for w in content if w not in previous]
         if parts and own and not [w for w in own if w not in previous]:
