@@ -70,7 +70,7 @@ def alternatives(intents: Path, table: Path) -> dict[str, list[str]]:
 
 # Full-marker sets (tests/data/<name>_markers_<split>.tsv) by round and domain. Each round was
 # written apart from the extractor before the changes tuned on its dev split; its hold-out split
-# was scored once, at their end, and became development data for the next round. Rounds 6 and 7
+# was scored once, at their end, and became development data for the next round. Rounds 6 to 8
 # are hold-out splits only: the extractor tuned on the rounds before, measured once.
 MARKER_ROUNDS = {
     1: (("dev", "holdout"), {"navigation": ["navigation", "twopart"], "driving": ["driving"]}),
@@ -80,6 +80,7 @@ MARKER_ROUNDS = {
     5: (("dev5", "holdout5"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
     6: ((None, "holdout6"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
     7: ((None, "holdout7"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
+    8: ((None, "holdout8"), {"navigation": ["navigation", "twopart"], "driving": ["driving", "driving_twopart"]}),
 }
 MULTI_SETS = {"twopart", "driving_twopart"}
 
