@@ -333,10 +333,9 @@ def _score(extractor, name, parameters):
 
 def test_the_held_out_prompts_of_every_round_keep_their_levels(navigation, driving):
     """Every round's hold-out split was scored once, at the end of that round's changes (the
-    numbers docs/intents.md reports); since then rounds 1-5 are development data, rounds 6 and 7
-    were never tuned on. Pooled over rounds 1-7 (564 navigation, 242 two-part, 319 driving, 68
-    two-place prompts) the extractor gets 97.5 %, 94.2 %, 100 % and 92.6 % exactly right with 1,
-    2, 0 and 0 wrong signs: these floors keep it there."""
+    numbers docs/intents.md reports); since then they are development data. Pooled over rounds 1-8
+    (641 navigation, 277 two-part, 362 driving, 79 two-place prompts) the extractor gets 98.6 %,
+    96.4 %, 100 % and 93.7 % exactly right with no wrong sign: these floors keep it there."""
     nav = _score(navigation, "navigation", NAVIGATION)
     two = _score(navigation, "twopart", NAVIGATION)
     drv = _score(driving, "driving", DRIVING)
