@@ -217,14 +217,16 @@ class SbertKnnExtractor(IntentExtractor):
             parts = split(prompt, self.mentions, self.classifier.vocab.speller)
             if parts:
                 return self._several(prompt, parts, p, p_none)
-            torn = self._contradiction(prompt)
+            # The clauses that name each group's object, read once for the three checks below.
+            named = naming_clauses(prompt, self.mentions, self.classifier.vocab.speller)
+            torn = self._contradiction(named)
             if torn is not None:
                 return self._ask(prompt, torn, {}, float(p.max()))
-            named = list(naming_clauses(prompt, self.mentions, self.classifier.vocab.speller))
-            if (len(named) == 1 and named[0] in self.classifier.pairs and self.classifier.says_nothing(prompt)
+            one = next(iter(named)) if len(named) == 1 else None
+            if (one in self.classifier.pairs and self.classifier.says_nothing(prompt)
                     and (p_none < 0.5 or self._only_names(prompt))):
-                return self._ask(prompt, self.intents[self.classifier.pairs[named[0]][0]], {}, float(p.max()))  # "The vase."
-            p, p_none = self._speaks_of_one(prompt, e, p, p_none)
+                return self._ask(prompt, self.intents[self.classifier.pairs[one][0]], {}, float(p.max()))  # "The vase."
+            p, p_none = self._speaks_of_one(prompt, e, p, p_none, one)
         order = np.argsort(-p)
         best = int(order[0])
         confidence = float(p[best])
@@ -286,30 +288,28 @@ class SbertKnnExtractor(IntentExtractor):
         objects = frozenset().union(*self.mentions.values())
         return bool(words) and all(stem(w) in objects for w in words)
 
-    def _speaks_of_one(self, prompt: str, e: np.ndarray, p: np.ndarray, p_none: float):
+    def _speaks_of_one(self, prompt: str, e: np.ndarray, p: np.ndarray, p_none: float, group: int | None):
         """The scores, with the prompt given to the one pair it names when its words say a
         direction clearly (``in_scope_evidence``): the none class knows "what colour is the
-        vase?", not every complaint ("you nearly squished my toy!!!")."""
+        vase?", not every complaint ("you nearly squished my toy!!!"). ``group``: the one group the
+        prompt names, or None."""
         clf, threshold = self.classifier, self.params.in_scope_evidence
-        if threshold <= 0:
-            return p, p_none
-        named = list(naming_clauses(prompt, self.mentions, clf.vocab.speller))
-        if len(named) != 1 or named[0] not in clf.pairs or clf.evidence(prompt, named[0]) < threshold:
+        if threshold <= 0 or group not in clf.pairs or clf.evidence(prompt, group) < threshold:
             return p, p_none
         words = tokens(prompt)
         if words and words[0] in _ASKING_ABOUT and words[-1] == "?":
             return p, p_none  # "Is the vase real porcelain?": a question about it, the none class decides
-        up, down = clf.pairs[named[0]]
-        p_up = clf.up(prompt, e, named[0])
+        up, down = clf.pairs[group]
+        p_up = clf.up(prompt, e, group)
         p = np.zeros_like(p)
         p[up], p[down] = p_up, 1.0 - p_up
         return p, 0.0
 
-    def _contradiction(self, prompt: str):
+    def _contradiction(self, named: dict[int, list[str]]):
         """The intent of a parameter that two clauses move both ways ("keep away from the vase,
-        but you can go closer to the vase"), or None."""
+        but you can go closer to the vase"), or None; ``named``: the clauses naming each group."""
         clf = self.classifier
-        for g, clauses in naming_clauses(prompt, self.mentions, clf.vocab.speller).items():
+        for g, clauses in named.items():
             if g not in clf.pairs or len(clauses) < 2:
                 continue
             ups = [clf.up(c, None, g) for c in clauses if clf.evidence(c, g) >= clf.MIN_EVIDENCE]

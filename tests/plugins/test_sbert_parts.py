@@ -144,6 +144,14 @@ def test_assurances_and_permissions_have_terms_of_their_own():
     assert ("#caution", -1) in signed_terms("you can stop being so careful")  # excess flips, not the permission
 
 
+def test_long_hostile_prompts_are_read_in_one_pass():
+    # Unbounded gaps in a pattern ("neither ... nor ... will break") once took minutes on these.
+    for text in ("neither the vase " * 700 + "nor the toy " * 700, "you " * 5000 + "so " * 3000,
+                 "more " * 3000 + "than " * 3000, "as close as " * 2000, "did you " * 4000 + "have to"):
+        assert isinstance(signed_terms(text), list)
+    assert ("#fine", 1) in signed_terms("neither the vase nor the toy will break")
+
+
 def test_short_misspellings_of_object_words_are_met():
     speller = Speller({"careful", "right"})
     speller.anchors = frozenset({"left", "vase"})

@@ -94,14 +94,14 @@ class Factored:
         mention_stems = frozenset().union(*self.mentions.values())
         # Words that say where, in any group: in at least a fifth of its examples ("left",
         # "front", "ahead"). A clause of nothing else reports no thing of its own.
+        words_of = [{w for w in tokens(t) if w.isalpha()} for t in data.texts]  # each example's words, once
         self.place_words = frozenset(
             w for g in set(example_group.tolist())
-            for w in {w for t, h in zip(data.texts, example_group) if h == g for w in tokens(t) if w.isalpha()}
-            if sum(w in tokens(t) for t, h in zip(data.texts, example_group) if h == g)
-            >= 0.2 * int((example_group == g).sum())
+            for mine in [[ws for ws, h in zip(words_of, example_group) if h == g]]
+            for w in set().union(*mine)
+            if sum(w in ws for ws in mine) >= 0.2 * len(mine)
         )
-        self.vocab.speller.anchors = frozenset(
-            w for t in data.texts for w in tokens(t) if w.isalpha() and stem(w) in mention_stems)
+        self.vocab.speller.anchors = frozenset(w for ws in words_of for w in ws if stem(w) in mention_stems)
         self._object_words = frozenset().union(*self.mentions.values()) if self.DROP_OBJECT_WORDS else frozenset()
 
         X = np.vstack([

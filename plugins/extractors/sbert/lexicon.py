@@ -139,7 +139,8 @@ _ASSURANCE = re.compile(
 _NONE_OF_THEM = re.compile(r"\b(neither|none) of (them|the two|those)( will| can| could| would| is going to)?"
                            r" (break|crack|shatter|fall over|fall|tip over|topple|get hurt|get damaged|mind)\b")
 _NEITHER_NOR = re.compile(
-    r"\bneither\b(.*?)\bnor\b(.*?)\b(will|would|is going to|can|could)( ever)? (break|crack|shatter|fall over"
+    # Bounded gaps inside one clause: time stays linear in the prompt's length.
+    r"\bneither\b([^.,;:!?]{0,80}?)\bnor\b([^.,;:!?]{0,80}?)\b(will|would|is going to|can|could)( ever)? (break|crack|shatter|fall over"
     r"|fall|tip over|topple|get hurt|get damaged|mind)\b"
 )
 # "way more room than it needed": excess.
@@ -239,31 +240,31 @@ _RIGHT_THERE = re.compile(
 
 
 def spell_out(text: str) -> str:
-    """Lower case, one apostrophe, chat spelling spelled out ("rite infront" → "directly in
-    front": "right" before a place is "directly"), nothing else: a text the sentence model reads."""
+    """Lower case, one apostrophe, chat spelling spelled out ("u r 2 close", "ur distance",
+    "rite infront" → "directly in front": "right" before a place is "directly"), nothing else: a
+    text the sentence model can still read."""
     text = _REPEATS.sub(r"\1\1", text.lower().replace("\u2019", "'")).replace("&", " and ")
-    return _RIGHT_THERE.sub(r"directly \1", " ".join(_CHAT.get(w, w) for w in text.split(" ")))
-
-
-def normalise(text: str) -> str:
-    """Lower case, one apostrophe, chat spelling spelled out, assurances ("it won't break") as
-    "fine", narrow-escape idioms as one word."""
-    text = text.lower().replace("\u2019", "'")
-    text = _REPEATS.sub(r"\1\1", text).replace("&", " and ")
-    text = _INTERJECTION.sub("oh", text)
     text = _TWO.sub(lambda m: "to" if m.group(1) in FUNCTION_WORDS else "too", text)
     words = text.split(" ")
     # "ur distance" is "your distance", "ur scared" "you're scared".
     words = [("your" if w == "ur" and n + 1 < len(words) and ("#room" in _classes(words[n + 1]) or words[n + 1] in _OWNED)
               else _CHAT.get(w, w)) for n, w in enumerate(words)]
-    text = _RIGHT_THERE.sub(r"directly \1", " ".join(words))
+    return _RIGHT_THERE.sub(r"directly \1", " ".join(words))
+
+
+def normalise(text: str) -> str:
+    """:func:`spell_out`, then the phrases read as one thing: "oh no" an exclamation, assurances
+    ("it won't break") as "fine", detours, permissions, narrow escapes and running into something
+    as words of contact."""
+    text = _INTERJECTION.sub("oh", spell_out(text))
     text = _TOO.sub(r"\1 too ", _YOU_ARE.sub(r"you're \1", text))
     text = re.sub(r"too +", "too ", text)
     text = _NEITHER_NOR.sub(r"\1 and \2 " + _ASSURED, _NONE_OF_THEM.sub(r"both of them " + _ASSURED, text))
     text = _ASSURANCE.sub(f" {_ASSURED} ", text)
     text = _MORE_THAN_NEEDED.sub(
         lambda m: f"too {'much' if m['degree'] == 'more' else m['degree']} {m['what'] or ''}", text)
-    text = _DETOUR.sub(r" \1 detour ", _ROOM_PLACE.sub(r"\1 chamber", text)).replace("wrong way round", "reversed").replace("other way round", "reversed")
+    text = _DETOUR.sub(r" \1 detour ", _ROOM_PLACE.sub(r"\1 chamber", text))
+    text = text.replace("wrong way round", "reversed").replace("other way round", "reversed")
     text = _TAKES_LONG.sub(" careful ", text).replace("beside myself", "upset")
     text = _WATCH.sub(r"\1careful", text.replace("watch out", "careful"))
     text = _DONT_MIND.sub(" fine ", _HAD_TO.sub("you went ", text))
@@ -318,14 +319,13 @@ class Speller:
         return next(iter(found)) if len(found) == 1 else word
 
 
-def _conjunction(words: list[str], i: int, clause: list[str]) -> bool:
+def _conjunction(words: list[str], i: int, said: bool) -> bool:
     """ "so" joining two clauses ("it won't break so go right by it"), not "so close", "so much",
-    "not so fast": a clause with a content word before it, two words after it."""
+    "not so fast": a clause that ``said`` a content word before it, two words after it."""
     if words[i] != "so" or i + 2 >= len(words):
         return False
     nxt = words[i + 1]
-    return (nxt not in ("much", "many", "that") and not _qualifies(nxt) and words[i + 2] not in ".,;:!?"
-            and any(w not in FUNCTION_WORDS and w not in CLAUSE_NEGATIONS for w in clause))
+    return nxt not in ("much", "many", "that") and not _qualifies(nxt) and words[i + 2] not in ".,;:!?" and said
 
 
 def _clauses(text: str, correct=None):
@@ -338,17 +338,19 @@ def _clauses_after(text: str, correct=None):
     clause: list[str] = []
     words = tokens(text)
     after = ""
+    said = False  # the clause has a content word so far
     for i, token in enumerate(words):
         if correct is not None and token not in FUNCTION_WORDS:
             token = correct(token)
-        if token in ".,;:!?" or token in CLAUSE_BREAKS or _conjunction(words, i, clause):
+        if token in ".,;:!?" or token in CLAUSE_BREAKS or _conjunction(words, i, said):
             if clause:
                 yield clause, after
                 after = ""
-            clause = []
+            clause, said = [], False
             after = token if token in CLAUSE_BREAKS else (after or token)
         else:
             clause.append(token)
+            said = said or (token not in FUNCTION_WORDS and token not in CLAUSE_NEGATIONS)
     if clause:
         yield clause, after
 
