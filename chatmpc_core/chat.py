@@ -81,6 +81,8 @@ def terminal_chat(exp, out: Path, *, live: bool = False, echo: Callable[[str], N
                 line = data
                 if not between and not live:
                     deferred.append(line)  # said at the next pause between trials
+                elif (line is None or line.lower() in QUIT) and waiting_reply:
+                    deferred.append(line)  # typed or piped ahead of its replies: stop once they are in
                 elif line is None or line.lower() in QUIT:
                     control.stop()
                     deferred.clear()

@@ -50,3 +50,15 @@ def test_chat_with_a_person_at_the_terminal(chatmpc, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert [t["theta"]["vase"] for t in summary["trials"]] == [0.4, 0.2]
     assert summary["complete"]
+
+
+def test_prompts_piped_ahead_of_quit_are_answered_before_it_stops(chatmpc, tmp_path):
+    out = tmp_path / "chat"
+    result = chatmpc("chat", CONFIGS / "navigation_env_a.yaml", "--out", out, "--set",
+                     "output.figures=false", input="Separate from the vase.\nThe vase.\nmore\nquit\n")
+    assert result.returncode == 0, result.stderr
+    assert "Keeping more distance from the vase: θ_vase 0.40 → 0.20" in result.stdout
+    assert "More distance from the vase, or less?" in result.stdout
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    said = [e for e in events if e.get("event") == "interpretation"]
+    assert len(said) == 3 and said[-1].get("answered_question")
