@@ -1,26 +1,33 @@
 """ChatMPC: retune a running model predictive controller by chatting with it.
 
-The core knows the interfaces, the plugin registry, configs, the runtime and the record; it
-imports no plugin. Names are loaded on first use so that ``chatmpc --help`` starts fast.
+Layers, each a package (docs/plugins.md): ``api`` (what plugins import), ``config`` (configs,
+registry, builder), ``language`` (intents, interpreter, update laws), ``runtime`` (the loop),
+``records``, ``sweep``, ``serve`` and ``cli``. The core imports no plugin. Names are loaded on
+first use so that ``chatmpc --help`` starts fast.
 """
 
-from importlib import import_module
+from chatmpc_core import _compat
+from chatmpc_core._lazy import lazy_exports
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+PLUGIN_API = "1.1.0"
+"""The plugin API's version (semver): a plugin written for API 1.x runs on every 1.y, y ≥ x (old
+forms kept with a DeprecationWarning for one minor version); 2.0 may break it (docs/plugins.md)."""
 
 # The plugin API: everything a plugin needs, by the module that defines it (docs/plugins.md).
 _EXPORTS = {
-    "hookimpl": "chatmpc_core.hookspecs",
-    **{name: "chatmpc_core.llm" for name in ("LLMBackend", "LLMError", "LLMTimeout")},
-    **{name: "chatmpc_core.errors" for name in ("ComponentError", "ConfigError", "PluginError", "Problem")},
-    **{name: "chatmpc_core.intents" for name in ("IntentSpec", "load_intents", "understood")},
+    "hookimpl": "api.hookspecs",
+    **{name: "api.llm" for name in ("LLMBackend", "LLMError", "LLMTimeout")},
+    **{name: "api.errors" for name in ("ComponentError", "ConfigError", "PluginError", "Problem")},
+    **{name: "language.intents" for name in ("IntentSpec", "load_intents", "understood")},
     **{
-        name: "chatmpc_core.updating"
+        name: "language.updating"
         for name in ("ADDITIVE_LAW", "LOG_LAW", "SignStepLaw", "SignStepParams", "SignStepUpdater")
     },
-    **{name: "chatmpc_core.builder" for name in ("ComponentBuilder",)},
+    **{name: "config.builder" for name in ("ComponentBuilder",)},
     **{
-        name: "chatmpc_core.interfaces"
+        name: "api.interfaces"
         for name in (
             "Action",
             "Clarification",
@@ -51,12 +58,7 @@ _EXPORTS = {
     },
 }
 
-__all__ = [*_EXPORTS, "__version__"]
+__all__ = [*_EXPORTS, "PLUGIN_API", "__version__"]
 
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        value = getattr(import_module(_EXPORTS[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'chatmpc_core' has no attribute {name!r}")
+_compat.install()
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -21,7 +21,7 @@ def registry():
     """The real registry plus the fakes in tests/fakes.py."""
     import fakes
 
-    from chatmpc_core.registry import load_registry
+    from chatmpc_core.config.registry import load_registry
 
     return load_registry(extra_plugins=(("fakes", fakes),))
 
@@ -32,7 +32,7 @@ def chatmpc():
 
     def run(*args, env=None, input=None, cwd=None):
         return subprocess.run(
-            [sys.executable, "-m", "chatmpc_core.cli", *map(str, args)],
+            [sys.executable, "-m", "chatmpc_core.cli.app", *map(str, args)],
             capture_output=True,
             text=True,
             env={**os.environ, **(env or {})},

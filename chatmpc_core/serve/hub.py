@@ -17,7 +17,7 @@ import threading
 import time
 from typing import Any
 
-from chatmpc_core.control import RunListener
+from chatmpc_core.runtime.control import RunListener
 
 CHAT_LIMIT = 500
 TRAIL_LIMIT = 5000

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import yaml
 
-from chatmpc_core.chat import NO_USER
-from chatmpc_core.errors import ConfigError
+from chatmpc_core.runtime.chat import NO_USER
+from chatmpc_core.api.errors import ConfigError
 from chatmpc_core.serve.hub import Hub
 
 DEFAULT_TRIALS = 100
@@ -38,7 +38,7 @@ def sibling_configs(config: Path) -> list[dict]:
 
 def example_sentences(exp) -> list[str]:
     """The first example sentence of each intent in the extractor's intents file."""
-    from chatmpc_core.intents import load_intents
+    from chatmpc_core.language.intents import load_intents
 
     path = getattr(getattr(exp.extractor, "params", None), "intents", None)
     if path is None:
@@ -84,8 +84,8 @@ def scene_of(exp, config: Path) -> dict:
 
 def _can_predict_plan(config: Path, sets: list[str]) -> bool:
     """Whether the config's controller has a ``predict_plan`` switch (MPPI does; it costs a little)."""
-    from chatmpc_core.config import load_config
-    from chatmpc_core.registry import load_registry
+    from chatmpc_core.config.loading import load_config
+    from chatmpc_core.config.registry import load_registry
 
     cfg, _ = load_config(config, sets)
     try:
@@ -132,9 +132,9 @@ class SessionManager:
 
     def start(self, config: Path | None = None) -> Path:
         """Load ``config`` (default: the current one) and start its run, held before trial 1."""
-        from chatmpc_core.experiment import load_experiment
-        from chatmpc_core.control import RunControl
-        from chatmpc_core.session import run_session
+        from chatmpc_core.config.experiment import load_experiment
+        from chatmpc_core.runtime.control import RunControl
+        from chatmpc_core.runtime.session import run_session
 
         with self._lock:
             config = Path(config) if config else self.config

@@ -13,11 +13,11 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
-from chatmpc_core.config import RawConfig, allowed_roots
-from chatmpc_core.errors import ComponentError, ConfigError
-from chatmpc_core.interfaces import Context, ExplainingUser, ParameterSpec, ThetaUser
+from chatmpc_core.config.loading import RawConfig, allowed_roots
+from chatmpc_core.api.errors import ComponentError, ConfigError
+from chatmpc_core.api.interfaces import Context, ExplainingUser, ParameterSpec, ThetaUser
 from chatmpc_core.sweep.components import construct, finite, updater_params, user_params, vectorisable
-from chatmpc_core.sweep.plan import Locator, canonical, digest, set_dotted, short
+from chatmpc_core.sweep.keys import Locator, canonical, digest, set_dotted, short
 from chatmpc_core.sweep.runs import Run, RunInputs
 from chatmpc_core.sweep.schema import NUMERIC, Block, Draw, ParameterEntry, SweepHeader, _value
 
@@ -131,7 +131,7 @@ class Expander:
             raise ConfigError(loc.problem((kind, "type"), exc.args[0])) from None
 
     def experiment(self, cell: Block, loc: Locator):
-        from chatmpc_core.experiment import load_experiment
+        from chatmpc_core.config.experiment import load_experiment
 
         path = (self.path.parent / cell.experiment).resolve()
         key = (str(path), tuple(cell.set))

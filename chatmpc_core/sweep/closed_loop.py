@@ -3,7 +3,7 @@ simulated user who watches it, until the user is satisfied or ``max_trials``.
 
 A worker builds each experiment once (its controller compiled once) and every run assembles its
 own experiment from those parts and its own user, updater and interpreter. The run goes through
-:func:`chatmpc_core.session.run_session` like any other, into a record that keeps only what a
+:func:`chatmpc_core.runtime.session.run_session` like any other, into a record that keeps only what a
 row needs.
 """
 
@@ -13,14 +13,14 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from chatmpc_core.interfaces import ExplainingUser, ThetaUser, VectorisableUser
+from chatmpc_core.api.interfaces import ExplainingUser, ThetaUser, VectorisableUser
 from chatmpc_core.sweep.components import CACHE, build_user_and_updater
 from chatmpc_core.sweep.rows import bound_values, law_of, theorem2_bounds
 from chatmpc_core.sweep.runs import LoopRow, Run, TrialOutcome
 
 
 class InterpretationsRecord:
-    """A run record (the :class:`chatmpc_core.record.Record` protocol) that keeps only the
+    """A run record (the :class:`chatmpc_core.records.writer.Record` protocol) that keeps only the
     markers of the interpretations, in order; trajectories and summaries are not kept."""
 
     def __init__(self) -> None:
@@ -40,7 +40,7 @@ class InterpretationsRecord:
 def base_experiment(path: Path, overrides: list[str], max_trials: int):
     """The experiment as a sweep runs it (``max_trials`` trials, θ carried from trial to trial),
     built once per worker process and combination."""
-    from chatmpc_core.experiment import load_experiment
+    from chatmpc_core.config.experiment import load_experiment
 
     key = (str(path), tuple(overrides), max_trials)
     if key not in CACHE.experiments:
@@ -50,9 +50,9 @@ def base_experiment(path: Path, overrides: list[str], max_trials: int):
 
 
 def run_closed_loop(run: Run, base_dir: Path) -> LoopRow:
-    from chatmpc_core.experiment import Experiment
-    from chatmpc_core.interpreter import Interpreter
-    from chatmpc_core.session import run_session
+    from chatmpc_core.config.experiment import Experiment
+    from chatmpc_core.language.interpreter import Interpreter
+    from chatmpc_core.runtime.session import run_session
 
     inputs = run.inputs
     base = base_experiment((base_dir / inputs.experiment).resolve(), inputs.set, inputs.max_trials)

@@ -10,14 +10,14 @@ from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
-from chatmpc_core.errors import ConfigError
-from chatmpc_core.interfaces import Context, ParameterSpec, User, VectorisableUser
-from chatmpc_core.updating import SignStepUpdater
+from chatmpc_core.api.errors import ConfigError
+from chatmpc_core.api.interfaces import Context, ParameterSpec, User, VectorisableUser
+from chatmpc_core.language.updating import SignStepUpdater
 
 if TYPE_CHECKING:
-    from chatmpc_core.builder import ComponentBuilder
-    from chatmpc_core.registry import Registry
-    from chatmpc_core.sweep.plan import Locator
+    from chatmpc_core.config.builder import ComponentBuilder
+    from chatmpc_core.config.registry import Registry
+    from chatmpc_core.sweep.keys import Locator
 
 
 def finite(x: float) -> float | None:
@@ -45,7 +45,7 @@ def updater_params(block: dict, per: dict, entry) -> dict:
 
 def construct(entry, block: dict, context: Context, loc: Locator | None, path: tuple, build: bool = True):
     """Validate ``block`` against the component's Params and build it with the worker's one
-    :class:`~chatmpc_core.builder.ComponentBuilder` (errors sorted by whose fault they are)."""
+    :class:`~chatmpc_core.config.builder.ComponentBuilder` (errors sorted by whose fault they are)."""
     params = {k: v for k, v in block.items() if k != "type"}
     try:
         validated = entry.cls.Params.model_validate(params, context={"context": context})
@@ -84,7 +84,7 @@ class WorkerCache:
     @property
     def registry(self) -> "Registry":
         if self._registry is None:
-            from chatmpc_core.registry import load_registry
+            from chatmpc_core.config.registry import load_registry
 
             self._registry = load_registry()
         return self._registry
@@ -94,7 +94,7 @@ class WorkerCache:
         """One builder per process over the registry: components that build components (the
         few-shot extractor's LLM backend) use it through their context, never reloading it."""
         if self._builder is None:
-            from chatmpc_core.builder import ComponentBuilder
+            from chatmpc_core.config.builder import ComponentBuilder
 
             self._builder = ComponentBuilder(self.registry)
         return self._builder
@@ -103,12 +103,12 @@ class WorkerCache:
         return self.registry.get(kind, name)
 
     def extractor(self, block: dict, specs, base_dir: Path):
-        from chatmpc_core.sweep.plan import canonical
+        from chatmpc_core.sweep.keys import canonical
 
         key = canonical([block, [s.name for s in specs], str(base_dir)])
         if key not in self.extractors:
             entry = self.entry("extractor", block["type"])
-            from chatmpc_core.config import folder_roots
+            from chatmpc_core.config.loading import folder_roots
 
             # Built again in the worker: its paths stay confined as when the plan checked them.
             context = Context(base_dirs=(base_dir,), parameters=tuple(specs), builder=self.builder,

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from chatmpc_core.interfaces import Context, ParameterSpec, VectorisableUser
-from chatmpc_core.simulated import BEHAVIOUR_SALT, batch_marker, has_randomness, uniforms
+from chatmpc_core.api.interfaces import Context, ParameterSpec, VectorisableUser
+from chatmpc_core.language.simulated import BEHAVIOUR_SALT, batch_marker, has_randomness, uniforms
 from chatmpc_core.sweep.components import CACHE, bounds_of, build_user_and_updater, construct, specs_of, updater_params, user_params
 from chatmpc_core.sweep.rows import arrays, law_of, theory_rows
 from chatmpc_core.sweep.runs import Run, UpdaterRow
@@ -97,7 +97,7 @@ def run_vectorised(runs: list[Run]) -> list[UpdaterRow]:
 
 
 def run_plugins(runs: list[Run], base_dir: Path) -> list[UpdaterRow]:
-    from chatmpc_core.interpreter import Interpreter
+    from chatmpc_core.language.interpreter import Interpreter
 
     first = runs[0].inputs
     names = first.names

@@ -9,7 +9,7 @@ import threading
 from pathlib import Path
 from typing import Any, Iterator
 
-from chatmpc_core.errors import ConfigError
+from chatmpc_core.api.errors import ConfigError
 from chatmpc_core.sweep.runs import Row, Run, Task
 
 _SIZES = {"vectorised": 2000, "plugins": 50, "closed_loop": 1}

@@ -6,9 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from chatmpc_core import theory
-
-
+from chatmpc_core.language import theory
 def _label(cell: tuple[str, str], width: int = 30) -> str:
     """A block and its grid values, without the axis names, wrapped for a plot."""
     import re

@@ -11,7 +11,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from chatmpc_core.errors import ConfigError
+from chatmpc_core.api.errors import ConfigError
 from chatmpc_core.sweep.executors import execute, tasks_for
 from chatmpc_core.sweep.plan import Sweep, load_sweep
 

@@ -6,10 +6,10 @@ from operator import attrgetter
 
 import numpy as np
 
-from chatmpc_core import theory
-from chatmpc_core.interfaces import BatchRule
+from chatmpc_core.language import theory
+from chatmpc_core.api.interfaces import BatchRule
 from chatmpc_core.sweep.runs import Run, UpdaterRow
-from chatmpc_core.updating import SignStepLaw, SignStepUpdater
+from chatmpc_core.language.updating import SignStepLaw, SignStepUpdater
 
 
 def law_of(updater_cls) -> SignStepLaw | None:

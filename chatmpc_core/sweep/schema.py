@@ -8,9 +8,9 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from chatmpc_core.config import ComponentBlock
-from chatmpc_core.fields import Bound, SafeName
-from chatmpc_core.interfaces import Params
+from chatmpc_core.config.schema import ComponentBlock
+from chatmpc_core.api.fields import Bound, SafeName
+from chatmpc_core.api.interfaces import Params
 
 NUMERIC = ("theta0", "theta_star", "epsilon", "eta0", "gamma")
 

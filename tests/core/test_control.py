@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from chatmpc_core.experiment import load_experiment
-from chatmpc_core.record import RunRecord
-from chatmpc_core.runtime import RunControl, Runner, RunListener, StepFrame
-from chatmpc_core.session import run_session
+from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.records.writer import RunRecord
+from chatmpc_core.runtime.runner import RunControl, Runner, RunListener, StepFrame
+from chatmpc_core.runtime.session import run_session
 
 DATA = Path(__file__).parents[1] / "data"
 QUIET = ["user.prompts=[]"]
@@ -220,8 +220,8 @@ def test_a_listener_that_raises_does_not_stop_the_run(tmp_path, registry):
 
 
 def test_run_session_writes_the_whole_record(tmp_path, registry, monkeypatch):
-    import chatmpc_core.figures as figures
-    from chatmpc_core.record import RECORD_FORMAT
+    import chatmpc_core.records.figures as figures
+    from chatmpc_core.records.writer import RECORD_FORMAT
 
     exp = experiment(registry, ["output.figures=true"])
     drawn = []
@@ -247,7 +247,7 @@ def test_run_session_writes_the_whole_record(tmp_path, registry, monkeypatch):
 
 
 def test_run_session_without_figures_and_with_a_kill_while_drawing(tmp_path, registry, monkeypatch):
-    import chatmpc_core.figures as figures
+    import chatmpc_core.records.figures as figures
 
     summary = run_session(experiment(registry), tmp_path / "plain", figures=False)
     assert summary["complete"] and not (tmp_path / "plain" / "figures").exists()
@@ -262,7 +262,7 @@ def test_run_session_without_figures_and_with_a_kill_while_drawing(tmp_path, reg
 
 
 def test_run_session_into_a_record_of_the_same_protocol(registry):
-    from chatmpc_core.record import Record
+    from chatmpc_core.records.writer import Record
 
     class Memory:
         def __init__(self):

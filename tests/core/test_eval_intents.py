@@ -5,8 +5,8 @@ import json
 import pytest
 
 from conftest import CONFIGS, ROOT, write
-from chatmpc_core.errors import ConfigError
-from chatmpc_core.evaluation import evaluate, format_report, read_dataset
+from chatmpc_core.api.errors import ConfigError
+from chatmpc_core.language.evaluation import evaluate, format_report, read_dataset
 
 DATA = ROOT / "tests" / "data"
 NAVIGATION = CONFIGS / "navigation_env_a_regex.yaml"
@@ -173,7 +173,7 @@ def test_marker_scores_count_exact_matches_wrong_signs_questions_and_components(
 
 def test_a_prompt_on_which_the_extractor_raises_counts_as_not_understood():
     from chatmpc_core import Intent, IntentExtractor
-    from chatmpc_core.evaluation import Sample, evaluate_extractor
+    from chatmpc_core.language.evaluation import Sample, evaluate_extractor
 
     class Flaky(IntentExtractor):
         def extract(self, prompt):

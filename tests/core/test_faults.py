@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import typer
 
-from chatmpc_core.experiment import load_experiment
-from chatmpc_core.record import RunRecord
-from chatmpc_core.runtime import MAX_CONTROLLER_FAULTS, Runner, RunListener
+from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.records.writer import RunRecord
+from chatmpc_core.runtime.runner import MAX_CONTROLLER_FAULTS, Runner, RunListener
 
 from conftest import CONFIGS, ROOT
 
@@ -95,7 +95,7 @@ def test_an_initial_state_that_is_not_finite_ends_the_trial_before_the_controlle
 
 
 def test_run_exits_1_with_the_record_written_when_a_trial_failed(tmp_path, registry):
-    from chatmpc_core.cli import _execute
+    from chatmpc_core.cli.app import _execute
 
     exp = load_experiment(DATA / "fake_env.yaml", ["controller.type=faulty", "controller.at_steps=[0, 1, 2]",
                                                    "runtime.trials=1"], registry=registry)
@@ -179,7 +179,7 @@ def test_the_cli_repro_with_no_parameters_ends(chatmpc, tmp_path):
 def test_sigterm_is_handled_like_ctrl_c(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "chatmpc_core.cli", "run", str(CONFIGS / "navigation_env_a_regex.yaml"),
+        [sys.executable, "-m", "chatmpc_core.cli.app", "run", str(CONFIGS / "navigation_env_a_regex.yaml"),
          "--out", str(out), "-q", "--set", "runtime.realtime=true", "--set", "output.figures=false"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ},
     )

@@ -17,8 +17,8 @@ from typer.testing import CliRunner
 
 from conftest import CONFIGS, ROOT, write
 
-from chatmpc_core.cli import app
-from chatmpc_core.fields import check_safe_name
+from chatmpc_core.cli.app import app
+from chatmpc_core.api.fields import check_safe_name
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 import reliability  # noqa: E402
@@ -84,8 +84,8 @@ def test_non_finite_and_out_of_range_numbers_are_exit_2_naming_the_field(config,
 
 def test_every_params_model_refuses_non_finite_floats(registry):
     """Right depth: the Params base refuses NaN/inf for every component, third parties' too."""
-    from chatmpc_core.interfaces import Params
-    from chatmpc_core.fields import Bound
+    from chatmpc_core.api.interfaces import Params
+    from chatmpc_core.api.fields import Bound
     from pydantic import ValidationError
 
     class Third(Params):
@@ -121,7 +121,7 @@ def _strict(text: str):
 
 
 def test_records_are_strict_json_with_non_finite_values_marked(tmp_path):
-    from chatmpc_core.record import RunRecord, strict_json
+    from chatmpc_core.records.writer import RunRecord, strict_json
 
     row = _strict(strict_json({"theta": {"vase": float("nan"), "toy": 0.4}, "x": [1.0, float("inf")]}))
     assert row["theta"]["vase"] is None and row["x"][1] is None
@@ -149,7 +149,7 @@ def test_interpret_json_is_strict():
 @pytest.mark.parametrize("planted", ["events.jsonl", "summary.json", "config.yaml", "versions.json",
                                      "trajectories/trial_01.csv"])
 def test_a_planted_file_link_is_refused_and_its_target_untouched(tmp_path, planted):
-    from chatmpc_core.record import RunRecord, UnsafeRecordPath
+    from chatmpc_core.records.writer import RunRecord, UnsafeRecordPath
 
     victim = tmp_path / "victim"
     victim.write_text("keep\n")
@@ -164,7 +164,7 @@ def test_a_planted_file_link_is_refused_and_its_target_untouched(tmp_path, plant
 
 
 def test_planted_folder_links_hard_links_and_escaping_names_are_refused(tmp_path):
-    from chatmpc_core.record import RunRecord, SafeFolder, UnsafeRecordPath
+    from chatmpc_core.records.writer import RunRecord, SafeFolder, UnsafeRecordPath
 
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
@@ -206,7 +206,7 @@ def test_a_run_refuses_a_planted_link_with_exit_2(tmp_path):
 
 
 def test_figures_are_not_written_through_links(tmp_path):
-    from chatmpc_core.figures import _save
+    from chatmpc_core.records.figures import _save
 
     pytest.importorskip("matplotlib")
     import matplotlib
@@ -214,7 +214,7 @@ def test_figures_are_not_written_through_links(tmp_path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from chatmpc_core.record import UnsafeRecordPath
+    from chatmpc_core.records.writer import UnsafeRecordPath
 
     victim = tmp_path / "victim"
     victim.write_text("keep\n")
@@ -393,7 +393,7 @@ def test_interpret_file_splits_only_at_newlines_and_answers_empty_lines(tmp_path
 
 
 def _backend(url, **params):
-    from chatmpc_core.interfaces import Context
+    from chatmpc_core.api.interfaces import Context
     from chatmpc_plugins.llm_backends.openai_compatible import OpenAICompatibleBackend as B
 
     return B(B.Params(base_url=url, model="m", **params), Context())
@@ -401,7 +401,7 @@ def _backend(url, **params):
 
 @pytest.mark.parametrize("how", ["trickle_body", "trickle_headers", "slow"])
 def test_a_trickling_or_slow_server_is_cut_off_at_the_deadline(how):
-    from chatmpc_core.llm import LLMTimeout
+    from chatmpc_core.api.llm import LLMTimeout
 
     with reliability.broken_server(how) as url:
         b = _backend(url, mode="choice", timeout_s=0.8, retries=0)
@@ -413,7 +413,7 @@ def test_a_trickling_or_slow_server_is_cut_off_at_the_deadline(how):
 
 @pytest.mark.parametrize("how, match", [("closed", "cannot reach"), ("500", "HTTP 500"), ("garbage", "not JSON")])
 def test_broken_servers_are_errors(how, match):
-    from chatmpc_core.llm import LLMError
+    from chatmpc_core.api.llm import LLMError
 
     with reliability.broken_server(how) as url:
         with pytest.raises(LLMError, match=match):
@@ -426,7 +426,7 @@ def test_every_broken_server_gives_a_not_understood_answer_in_time():
 
 
 def test_a_stuck_call_neither_holds_the_next_one_nor_the_exit():
-    from chatmpc_core.llm import LLMTimeout, call_with_deadline
+    from chatmpc_core.api.llm import LLMTimeout, call_with_deadline
 
     release = threading.Event()
     start = time.perf_counter()
@@ -440,7 +440,7 @@ def test_a_stuck_call_neither_holds_the_next_one_nor_the_exit():
         import sys, time
         sys.path.insert(0, sys.argv[1])
         import reliability
-        from chatmpc_core.interfaces import Context, ParameterSpec
+        from chatmpc_core.api.interfaces import Context, ParameterSpec
         from chatmpc_plugins.extractors.fewshot_llm import FewShotLLMExtractor as X
         theta = (ParameterSpec("vase", 0.4, 0.01, 1.0), ParameterSpec("toy", 0.4, 0.01, 1.0))
         ctx = Context(base_dirs=(reliability.CONFIGS,), parameters=theta)
@@ -482,7 +482,7 @@ def test_hostile_files_end_cleanly(tmp_path):
 def test_a_summary_written_after_close_stays_in_the_record_folder(tmp_path, monkeypatch):
     # The session completes the summary after the runner closed the record; a closed folder
     # must never fall back to paths relative to the working directory.
-    from chatmpc_core.record import RunRecord
+    from chatmpc_core.records.writer import RunRecord
 
     elsewhere = tmp_path / "cwd"
     elsewhere.mkdir()

@@ -5,8 +5,8 @@ from pathlib import Path
 import pytest
 
 from chatmpc_core import Intent, IntentExtractor
-from chatmpc_core.experiment import load_experiment
-from chatmpc_core.interpreter import Interpreter
+from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.language.interpreter import Interpreter
 
 DATA = Path(__file__).parents[1] / "data"
 
@@ -77,7 +77,7 @@ def test_extractor_marker_is_restricted_to_signs(interpreter):
 # --- several components and questions asked back --------------------------------------------------
 
 from chatmpc_core import Clarification, Option, ParameterSpec  # noqa: E402
-from chatmpc_core.intents import direction_question, load_intents, which_question  # noqa: E402
+from chatmpc_core.language.intents import direction_question, load_intents, which_question  # noqa: E402
 
 NAVIGATION_INTENTS = load_intents(Path(__file__).parents[2] / "configs" / "intents" / "navigation.yaml")
 TWO = [ParameterSpec("vase", 0.4, 0.01, 1.0), ParameterSpec("toy", 0.4, 0.01, 1.0)]
@@ -170,8 +170,8 @@ def test_anything_else_drops_the_question_and_is_interpreted_as_usual():
 def test_a_question_between_trials_is_answered_before_the_next(tmp_path, registry):
     import json
 
-    from chatmpc_core.record import RunRecord
-    from chatmpc_core.runtime import Runner
+    from chatmpc_core.records.writer import RunRecord
+    from chatmpc_core.runtime.runner import Runner
 
     exp = load_experiment(DATA / "fake_env.yaml", [
         'user.prompts=[{trial: 2, text: "faster, no, slower"}, {trial: 3, text: "the first"}]',

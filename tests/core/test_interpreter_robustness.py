@@ -10,8 +10,8 @@ import pytest
 
 from conftest import CONFIGS
 from chatmpc_core import Clarification, Intent, IntentExtractor, Option, ParameterSpec
-from chatmpc_core.interfaces import UpdaterState
-from chatmpc_core.interpreter import Interpreter
+from chatmpc_core.api.interfaces import UpdaterState
+from chatmpc_core.language.interpreter import Interpreter
 from chatmpc_plugins.updaters.additive import AdditiveUpdater
 
 SPECS = [ParameterSpec("vase", 0.4, 0.01, 1.0), ParameterSpec("toy", 0.4, 0.01, 1.0)]

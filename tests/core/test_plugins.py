@@ -11,7 +11,7 @@ import pytest
 from conftest import CONFIGS, ROOT
 
 from chatmpc_core import hookimpl
-from chatmpc_core.registry import load_registry
+from chatmpc_core.config.registry import load_registry
 
 BUNDLED = {
     ("plant", "double_integrator"),
@@ -33,7 +33,7 @@ def test_bundled_plugins_are_registered_through_entry_points():
 
 
 def test_a_broken_plugin_is_reported_by_name_and_the_rest_keep_working(monkeypatch):
-    import chatmpc_core.registry as reg
+    import chatmpc_core.config.registry as reg
 
     broken_register = types.ModuleType("broken_register")
 
@@ -74,7 +74,7 @@ def test_plugins_json_lists_kind_name_and_distribution(chatmpc):
 
 def test_help_imports_nothing_heavy():
     code = (
-        "import sys; from typer.testing import CliRunner; from chatmpc_core.cli import app;"
+        "import sys; from typer.testing import CliRunner; from chatmpc_core.cli.app import app;"
         "r = CliRunner().invoke(app, ['--help']); assert r.exit_code == 0, r.output;"
         "heavy = [m for m in ('numpy', 'cvxpy', 'torch', 'transformers', 'sentence_transformers',"
         " 'matplotlib', 'pydantic', 'sklearn') if m in sys.modules]; print(heavy)"

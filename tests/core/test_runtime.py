@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from chatmpc_core.experiment import load_experiment
-from chatmpc_core.record import RunRecord
-from chatmpc_core.runtime import InterpreterWorker, Runner
+from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.records.writer import RunRecord
+from chatmpc_core.runtime.runner import InterpreterWorker, Runner
 
 DATA = Path(__file__).parents[1] / "data"
 

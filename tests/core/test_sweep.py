@@ -10,7 +10,7 @@ import time
 import pytest
 
 from conftest import CONFIGS, ROOT, write
-from chatmpc_core.errors import ConfigError
+from chatmpc_core.api.errors import ConfigError
 from chatmpc_core.sweep import load_sweep, read_results, run_sweep
 
 INTENTS = CONFIGS / "intents" / "navigation.yaml"
@@ -207,7 +207,7 @@ def test_a_killed_sweep_resumes(tmp_path, chatmpc):
     fast = write(tmp_path / "fast.yaml", THEORY)
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "chatmpc_core.cli", "sweep", str(slow), "--out", str(out), "--workers", "1", "-q"],
+        [sys.executable, "-m", "chatmpc_core.cli.app", "sweep", str(slow), "--out", str(out), "--workers", "1", "-q"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     deadline = time.time() + 60

@@ -18,10 +18,10 @@ from hypothesis import strategies as st
 
 from conftest import CONFIGS, ROOT, write
 from chatmpc_core import Context, Environment, Obstacle, ParameterSpec
-from chatmpc_core.errors import ConfigError
-from chatmpc_core.interfaces import BatchRule, ThetaUser, VectorisableUser
+from chatmpc_core.api.errors import ConfigError
+from chatmpc_core.api.interfaces import BatchRule, ThetaUser, VectorisableUser
 from chatmpc_core.sweep import LoopRow, RunInputs, UpdaterRow, load_sweep, run_task, tasks_for
-from chatmpc_core.updating import ADDITIVE_LAW, LOG_LAW
+from chatmpc_core.language.updating import ADDITIVE_LAW, LOG_LAW
 from chatmpc_plugins.updaters.additive import AdditiveUpdater
 from chatmpc_plugins.updaters.multiplicative import MultiplicativeUpdater
 from chatmpc_plugins.users.simulated import DistancePreferenceUser, GradientOracleUser, ToleranceUser
@@ -146,7 +146,7 @@ def test_workers_end_when_the_sweep_is_killed(tmp_path):
     slow = write(tmp_path / "slow.yaml", THEORY.replace("draws: 4", "draws: 400") + "engine: plugins\n")
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "chatmpc_core.cli", "sweep", str(slow), "--out", str(out), "--workers", "2", "-q"],
+        [sys.executable, "-m", "chatmpc_core.cli.app", "sweep", str(slow), "--out", str(out), "--workers", "2", "-q"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     deadline = time.time() + 120
@@ -168,7 +168,7 @@ def test_workers_end_when_the_sweep_is_killed(tmp_path):
 
 
 def test_an_episode_of_cbf_mpc_does_not_depend_on_what_ran_before():
-    from chatmpc_core.experiment import load_experiment
+    from chatmpc_core.config.experiment import load_experiment
 
     def episode(exp, theta, steps=25):
         x = exp.plant.reset()

@@ -8,7 +8,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from chatmpc_core import Context, ParameterSpec
-from chatmpc_core import theory
+from chatmpc_core.language import theory
 from chatmpc_plugins.updaters.additive import AdditiveUpdater
 from chatmpc_plugins.updaters.multiplicative import MultiplicativeUpdater
 from chatmpc_plugins.users.simulated import GradientOracleUser, ToleranceUser

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from chatmpc_core import Context, ParameterSpec
-from chatmpc_core.errors import ComponentError
+from chatmpc_core.api.errors import ComponentError
 from chatmpc_plugins.updaters.additive import AdditiveUpdater
 from chatmpc_plugins.updaters.multiplicative import MultiplicativeUpdater
 

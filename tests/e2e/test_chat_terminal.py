@@ -16,7 +16,7 @@ CONFIGS = ROOT / "configs"
 def test_a_line_typed_during_a_live_trial_applies_in_that_trial(tmp_path):
     out = tmp_path / "live"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "chatmpc_core.cli", "chat", str(CONFIGS / "navigation_env_a_regex.yaml"),
+        [sys.executable, "-m", "chatmpc_core.cli.app", "chat", str(CONFIGS / "navigation_env_a_regex.yaml"),
          "--live", "--out", str(out), "--set", "output.figures=false", "--set", "runtime.max_steps=60"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
     )
@@ -52,7 +52,7 @@ def _read_until(proc, text, timeout=120.0):
 def test_trial_lines_are_not_wrapped_when_output_is_not_a_terminal(chatmpc, tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
     result = subprocess.run(
-        [sys.executable, "-m", "chatmpc_core.cli", "run", str(CONFIGS / "navigation_env_a_regex.yaml"),
+        [sys.executable, "-m", "chatmpc_core.cli.app", "run", str(CONFIGS / "navigation_env_a_regex.yaml"),
          "--out", str(tmp_path / "r"), "--set", "runtime.trials=1", "--set", "output.figures=false",
          "--set", "user.prompts=[]"],
         capture_output=True, text=True, env=env, cwd=ROOT, timeout=300,

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from chatmpc_core.experiment import load_experiment
-from chatmpc_core.record import RunRecord
-from chatmpc_core.runtime import Runner
+from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.records.writer import RunRecord
+from chatmpc_core.runtime.runner import Runner
 
 from conftest import CONFIGS
 

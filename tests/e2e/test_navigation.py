@@ -9,9 +9,9 @@ from conftest import CONFIGS
 
 @pytest.fixture(scope="module", params=["navigation_env_a", "navigation_env_b"])
 def summary(request, tmp_path_factory):
-    from chatmpc_core.experiment import load_experiment
-    from chatmpc_core.record import RunRecord
-    from chatmpc_core.runtime import Runner
+    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.records.writer import RunRecord
+    from chatmpc_core.runtime.runner import Runner
 
     out = tmp_path_factory.mktemp(request.param)
     exp = load_experiment(CONFIGS / f"{request.param}.yaml", ["output.figures=false"])
@@ -68,9 +68,9 @@ GRAZING = [
 @pytest.mark.parametrize("margin, path_clear", [(0.0, False), (0.05, True)])
 def test_the_barrier_margin_keeps_the_path_between_samples_out(tmp_path, margin, path_clear):
     """With the paper's barrier the samples stay out but a step can cut the disc's edge."""
-    from chatmpc_core.experiment import load_experiment
-    from chatmpc_core.record import RunRecord
-    from chatmpc_core.runtime import Runner
+    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.records.writer import RunRecord
+    from chatmpc_core.runtime.runner import Runner
 
     exp = load_experiment(CONFIGS / "navigation_env_a.yaml", [*GRAZING, f"controller.margin={margin}"])
     summary = Runner(exp, RunRecord(tmp_path, exp.raw.data, {})).run()

@@ -16,7 +16,7 @@ from conftest import CONFIGS, ROOT, write
 
 import chatmpc_core
 from chatmpc_core import ComponentError, ConfigError, Params, Plant, User, hookimpl
-from chatmpc_core.testing import chatmpc_plugins  # noqa: F401  (the fixture)
+from chatmpc_core.api.testing import chatmpc_plugins  # noqa: F401  (the fixture)
 
 SUITE = ROOT / "examples" / "chatmpc-example-suite"
 ENV_A = CONFIGS / "navigation_env_a_regex.yaml"
@@ -320,7 +320,7 @@ def test_a_plugin_that_fails_to_import_is_exit_1_with_its_traceback_on_demand(ch
 
 
 def test_a_core_bug_is_exit_1_without_blaming_a_plugin(chatmpc_plugins, monkeypatch):
-    import chatmpc_core.experiment as experiment
+    import chatmpc_core.config.experiment as experiment
 
     def broken(*args, **kwargs):
         raise RuntimeError("the core is broken")
@@ -389,8 +389,8 @@ class _Composite(User):
 
 
 def test_components_build_components_with_the_experiments_builder(chatmpc_plugins, tmp_path, monkeypatch):
-    import chatmpc_core.builder as builder_module
-    import chatmpc_core.registry as registry_module
+    import chatmpc_core.config.builder as builder_module
+    import chatmpc_core.config.registry as registry_module
 
     @hookimpl
     def register_users(register):
@@ -402,7 +402,7 @@ def test_components_build_components_with_the_experiments_builder(chatmpc_plugin
     real = registry_module.load_registry
     monkeypatch.setattr(registry_module, "load_registry", lambda *a, **k: loads.append(1) or real(*a, **k))
     monkeypatch.setattr(builder_module, "load_registry", registry_module.load_registry)
-    import chatmpc_core.experiment as experiment
+    import chatmpc_core.config.experiment as experiment
 
     monkeypatch.setattr(experiment, "load_registry", registry_module.load_registry)
     config = write(tmp_path / "n.yaml", f"extends: {ENV_A}\nuser: {{type: composite, inner: {{type: inner, words: 3}}}}\n")
@@ -469,7 +469,7 @@ def test_a_normal_install_ships_the_bundled_configs(tmp_path, chatmpc):
     subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(target),
                     str(wheel)], check=True)
     env = {"PYTHONPATH": str(target)}
-    where = subprocess.run([sys.executable, "-c", "from chatmpc_core.resources import root; print(root())"],
+    where = subprocess.run([sys.executable, "-c", "from chatmpc_core.api.resources import root; print(root())"],
                            capture_output=True, text=True, env={**__import__("os").environ, **env}, check=True)
     assert where.stdout.strip() == str((target / "chatmpc_configs").resolve())
     config = write(tmp_path / "a.yaml", "extends: chatmpc:navigation_env_a_regex.yaml\n")

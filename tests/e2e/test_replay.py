@@ -52,7 +52,7 @@ def session(tmp_path_factory):
     import sys
 
     out = tmp_path_factory.mktemp("rec") / "session"
-    result = subprocess.run([sys.executable, "-m", "chatmpc_core.cli", "run", str(SESSION), "--out", str(out),
+    result = subprocess.run([sys.executable, "-m", "chatmpc_core.cli.app", "run", str(SESSION), "--out", str(out),
                              "-q", *NO_FIGS], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr
     return out
@@ -244,7 +244,7 @@ def test_compare_shows_understanding_fields_other_versions_add(chatmpc, session,
 
 
 def test_a_format_1_record_loads_and_replays(chatmpc, tmp_path):
-    from chatmpc_core.records import load_record, to_frames
+    from chatmpc_core.records.loader import load_record, to_frames
 
     old = RECORDS / "format1"
     rec = load_record(old)
@@ -289,7 +289,7 @@ def _truncate(src: Path, dst: Path) -> Path:
 
 
 def test_a_truncated_record_is_replayed_as_far_as_it_goes(chatmpc, session, tmp_path):
-    from chatmpc_core.records import load_record
+    from chatmpc_core.records.loader import load_record
 
     cut = _truncate(session, tmp_path / "cut")
     rec = load_record(cut)
@@ -331,7 +331,7 @@ def test_bad_records_get_a_clear_message(chatmpc, session, tmp_path):
 
 
 def test_to_frames_of_many_records(session):
-    from chatmpc_core.records import to_frames
+    from chatmpc_core.records.loader import to_frames
 
     frames = to_frames([session, RECORDS / "sbert_session"])
     trials, steps, prompts, events = (frames[k] for k in ("trials", "steps", "prompts", "events"))
@@ -350,11 +350,11 @@ def test_to_frames_of_many_records(session):
 def test_a_served_session_replays_with_its_restarts_and_early_ends(tmp_path):
     """Prompts said to the run's control (as a served page does), a restarted trial and a trial
     the person ended early are replayed at the same steps, and the summary is the same."""
-    from chatmpc_core.experiment import load_experiment
-    from chatmpc_core.records import load_record
-    from chatmpc_core.replay import prepare
-    from chatmpc_core.control import RunControl, RunListener
-    from chatmpc_core.session import run_session
+    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.records.loader import load_record
+    from chatmpc_core.records.replay import prepare
+    from chatmpc_core.runtime.control import RunControl, RunListener
+    from chatmpc_core.runtime.session import run_session
 
     sets = [s for s in (*NO_FIGS, *INTENTS) if s != "--set"] + ["runtime.trials=3", "user.prompts=[]"]
     exp = load_experiment(SESSION, sets)

@@ -15,7 +15,6 @@ from websockets.exceptions import InvalidStatus  # the web extra is part of the 
 from websockets.sync.client import connect
 
 from chatmpc_core import serve
-
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
@@ -228,7 +227,7 @@ def test_a_signal_to_chatmpc_serve_completes_the_record(tmp_path, signame):
 
     port, out = free_port(), tmp_path / "rec"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "chatmpc_core.cli", "serve", str(CONFIGS / "navigation_env_a_regex.yaml"),
+        [sys.executable, "-m", "chatmpc_core.cli.app", "serve", str(CONFIGS / "navigation_env_a_regex.yaml"),
          "--port", str(port), "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=CONFIGS.parent,
     )

@@ -18,7 +18,6 @@ from pathlib import Path
 import pytest
 
 from chatmpc_core import serve
-
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 # Screenshots go to CHATMPC_SCREENSHOTS (set it to docs/images to refresh the README's), else to

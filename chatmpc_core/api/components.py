@@ -1,0 +1,192 @@
+"""The parts of the ChatMPC loop (paper §II): plant, controller, intent extractor, updater, user.
+
+Every component is built as ``Component(params, context)``: ``params`` is an instance of the
+component's own pydantic ``Params`` model (validated from its YAML block), ``context`` holds what
+was built before it (environment, plant, the controller's parameters θ).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+
+from chatmpc_core.api.params import Params
+from chatmpc_core.api.world import Intent, Marker, Obstacle, ParameterSpec, Theta
+
+
+class Component:
+    """Base of all components: holds the validated parameters.
+
+    ``requires`` maps the kind of another component of the experiment (``"plant"``, ...) to the
+    capability protocol it must satisfy (e.g. ``{"plant": LinearModelPlant}``); the builder checks
+    it before this component is constructed and names both components when it does not hold."""
+
+    Params: ClassVar[type[Params]] = Params
+    requires: ClassVar[Mapping[str, type]] = {}
+
+    def __init__(self, params: Params, context: Any) -> None:
+        self.params = params
+        self.context = context
+
+
+# --- components ----------------------------------------------------------------------------------
+
+
+class Plant(Component, ABC):
+    """P: x(k+1) = f(x(k), u(k)), z(k) = g(x(k), u(k)), step interval ``dt`` (Δt)."""
+
+    dt: float
+
+    @property
+    @abstractmethod
+    def input_dim(self) -> int:
+        """How many numbers u(k) has: the runtime refuses a controller output of another shape.
+        A plant declares it as a class attribute (``input_dim = 2``) or a property."""
+
+    @abstractmethod
+    def reset(self) -> np.ndarray:
+        """Put the plant in its initial state and return that state x(0)."""
+
+    @abstractmethod
+    def step(self, u: np.ndarray) -> np.ndarray:
+        """Apply u(k) for one step Δt and return x(k+1)."""
+
+    @abstractmethod
+    def position(self, x: np.ndarray) -> np.ndarray:
+        """Where the plant is in the plane (the part of z(k) the user watches)."""
+
+    def path(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray, samples: int) -> np.ndarray:
+        """Positions between x and x_next (``samples`` points, both ends included).
+
+        The default is the straight segment; a plant whose motion between samples is not a
+        segment overrides it, so collision checks see the continuous path.
+        """
+        t = np.linspace(0.0, 1.0, samples)[:, None]
+        return (1 - t) * self.position(x) + t * self.position(x_next)
+
+    def heading(self, x: np.ndarray) -> float | None:
+        """Which way the plant faces in state x (radians in the plane's frame), or None where it
+        has no heading (the default; for a point mass at rest, say). Shown by live views."""
+        return None
+
+    def safe_input(self, x: np.ndarray) -> np.ndarray:
+        """The input applied for a step where the controller faulted (it raised, or returned a
+        non-finite or wrong-shaped u). The default is zeros: no acceleration for an
+        integrator, straight wheels for a car whose speed loop is inside the plant. A plant
+        with a better way to hold still overrides it."""
+        return np.zeros(self.input_dim)
+
+
+@dataclass
+class Action:
+    """A controller's answer for one step."""
+
+    u: np.ndarray
+    solve_time_ms: float
+    fallback: str | None = None
+    """None when the optimiser's answer is used; else which documented fallback produced u."""
+    status: str = "optimal"
+    plan: np.ndarray | None = None
+    """Predicted positions over the horizon, for figures and diagnostics."""
+
+
+class Controller(Component, ABC):
+    """C_θ: the MPC law. It declares its named parameters θ; θ changes apply at the next step."""
+
+    @abstractmethod
+    def parameters(self) -> Sequence[ParameterSpec]:
+        """The parameters θ this controller exposes to the interpreter."""
+
+    @abstractmethod
+    def set_theta(self, theta: Theta, x: np.ndarray) -> None:
+        """Use θ from the next call of ``act`` on; ``x`` is the plant state when it arrives
+        (a state-dependent reconfiguration, e.g. a virtual obstacle ahead of the car, needs it)."""
+
+    @abstractmethod
+    def reset(self, x0: np.ndarray) -> None:
+        """Start a new episode from x0 (forget warm starts)."""
+
+    @abstractmethod
+    def act(self, x: np.ndarray) -> Action:
+        """Compute u(k|k) for state x(k). Never raises on solver failure: use a fallback."""
+
+    def obstacles(self) -> Sequence[Obstacle]:
+        """Obstacles the controller avoids now (recognised and virtual), for figures."""
+        return self.context.environment.recognized
+
+    def describe_change(self, name: str, before: float, after: float) -> str | None:
+        """What θ_name going from ``before`` to ``after`` means in the world, in plain words for
+        the interpreter's reply ("may approach the vase faster and closer"); None: say nothing.
+        Called from the interpreter's thread; must not change the controller."""
+        return None
+
+
+class IntentExtractor(Component, ABC):
+    """f_int: prompt → update marker s ∈ {-1,0,+1}^q. Unknown prompts give the zero marker."""
+
+    @abstractmethod
+    def extract(self, prompt: str) -> Intent:
+        """Classify one prompt."""
+
+
+@dataclass(frozen=True)
+class UpdaterState:
+    """Everything the updater needs to go on: θ(τ), η(τ) and the last non-zero marker per θ_i."""
+
+    theta: dict[str, float]
+    eta: dict[str, float]
+    last_sign: dict[str, int]
+
+
+class ParameterUpdater(Component, ABC):
+    """f_up: θ(τ+1) = θ(τ) + s(τ) ⊙ η(τ), η decayed by γ on flips, θ clamped to its bounds."""
+
+    @abstractmethod
+    def initial(self, specs: Sequence[ParameterSpec]) -> UpdaterState:
+        """The state before any prompt: θ(0) = θ0, η(0) = η0."""
+
+    @abstractmethod
+    def update(self, state: UpdaterState, marker: Marker) -> UpdaterState:
+        """One step of the update law; must return a state with θ inside its bounds."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a user sees at a control step (the evaluation output z and context)."""
+
+    trial: int
+    step: int
+    time: float
+    x: np.ndarray
+    position: np.ndarray
+    distances: dict[str, float]
+    """Distance from the position to each obstacle's centre, by obstacle name."""
+
+
+class User(Component, ABC):
+    """U: an event-triggered source of prompts on a slow time scale."""
+
+    def before_trial(self, trial: int) -> list[str]:
+        """Prompts given between trials, before trial ``trial`` (1-based) starts."""
+        return []
+
+    def set_theta(self, theta: Theta) -> None:
+        """The θ the controller runs with now, told before ``before_trial`` (simulated users
+        that hold a θ* compare it with theirs; others ignore it)."""
+
+    def observe(self, observation: Observation) -> list[str]:
+        """Prompts given during a trial, having seen ``observation``; called every step."""
+        return []
+
+    def wants_more(self, trial: int) -> bool:
+        """Whether trial ``trial`` should run, asked after ``before_trial`` (a person may stop)."""
+        return True
+
+    def tell(self, reply: str) -> None:
+        """The interpreter's answer to the user's last prompt."""
+
+
+__all__ = ['Component', 'Plant', 'Action', 'Controller', 'IntentExtractor', 'UpdaterState', 'ParameterUpdater', 'Observation', 'User']

@@ -1,0 +1,34 @@
+"""A run's record: the writer, the loader, replay, comparison and figures."""
+
+from chatmpc_core._lazy import lazy_exports
+
+_EXPORTS = {
+    "RecordError": "loader",
+    "Trajectory": "loader",
+    "RecordedPrompt": "loader",
+    "Record": "loader",
+    "load_record": "loader",
+    "to_frames": "loader",
+    "RECORD_FORMAT": "writer",
+    "TRACKED_PACKAGES": "writer",
+    "package_versions": "writer",
+    "strict_json": "writer",
+    "UnsafeRecordPath": "writer",
+    "SafeFolder": "writer",
+    "write_json_atomic": "writer",
+    "RunRecord": "writer",
+    "ReplayPlan": "replay",
+    "prepare": "replay",
+    "ReplayRecord": "replay",
+    "TRIAL_FIELDS": "compare",
+    "UNDERSTANDING": "compare",
+    "compare": "compare",
+    "format_report": "compare",
+    "draw": "compare",
+    "draw_all": "figures",
+    "trajectories": "figures",
+    "theta": "figures",
+}
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__all__ = list(_EXPORTS)
