@@ -1,5 +1,6 @@
 """Record the rows of the bundled sweeps (configs/sweeps/) at their fixed seeds, shrunk to a
-few draws per grid cell, and compare them with a saved reference, row for row.
+few draws per grid cell, and compare them with a saved reference, row for row (floats within a relative 1e-9, keys
+made from inputs rounded to 12 significant digits, so that any machine's numpy reproduces it).
 
     python benchmarks/sweep_rows.py                 # compare with tests/data/sweep_reference.jsonl
     python benchmarks/sweep_rows.py --write         # (re)write the reference
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import sys
@@ -46,7 +48,7 @@ def record_rows() -> list[dict]:
         shutil.copytree(ROOT / "configs", configs)
         # The bundled sweeps read ../users and ../intents, outside their own folder: allowed as
         # for the installed configs, which the copy stands in for.
-        from chatmpc_core.config import ALLOW_PATH_ENV
+        from chatmpc_core.config.loading import ALLOW_PATH_ENV
 
         previous = os.environ.get(ALLOW_PATH_ENV)
         os.environ[ALLOW_PATH_ENV] = os.pathsep.join(p for p in (previous, str(configs.resolve())) if p)
@@ -67,14 +69,30 @@ def read_reference(path: Path = REFERENCE) -> list[dict]:
     return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
 
 
+REL_TOL, ABS_TOL = 1e-9, 1e-12
+"""Floats agree within this (another numpy or BLAS build may differ in the last bits); every
+other value must be equal."""
+
+
+def close(got, want) -> bool:
+    """``got`` equals ``want``, floats within REL_TOL (or ABS_TOL near zero)."""
+    if isinstance(want, dict):
+        return isinstance(got, dict) and got.keys() == want.keys() and all(close(got[k], want[k]) for k in want)
+    if isinstance(want, list):
+        return isinstance(got, list) and len(got) == len(want) and all(map(close, got, want))
+    if isinstance(want, float) and isinstance(got, (int, float)) and not isinstance(got, bool):
+        return math.isclose(got, want, rel_tol=REL_TOL, abs_tol=ABS_TOL) or (math.isnan(got) and math.isnan(want))
+    return type(got) is type(want) and got == want
+
+
 def compare(rows: list[dict], reference: list[dict]) -> list[str]:
-    """What differs, row by row (empty: identical)."""
+    """What differs, row by row (empty: the same rows, floats within REL_TOL)."""
     problems = []
     if len(rows) != len(reference):
         problems.append(f"{len(rows)} rows, the reference has {len(reference)}")
     for i, (got, want) in enumerate(zip(rows, reference)):
-        if got != want:
-            keys = sorted(k for k in set(got) | set(want) if got.get(k) != want.get(k))
+        if not close(got, want):
+            keys = sorted(k for k in set(got) | set(want) if not close(got.get(k), want.get(k)))
             problems.append(f"row {i} ({want.get('sweep')}, {want.get('key')}): {', '.join(keys)} differ")
     return problems
 
@@ -89,7 +107,7 @@ def main() -> int:
         print(f"wrote {len(rows)} rows to {REFERENCE.relative_to(ROOT)}")
         return 0
     problems = compare(rows, read_reference())
-    print(f"{len(rows)} rows: " + ("identical to the reference, row for row" if not problems else "DIFFERENT"))
+    print(f"{len(rows)} rows: " + ("the same as the reference, row for row (floats within 1e-9)" if not problems else "DIFFERENT"))
     for p in problems[:20]:
         print("  " + p)
     return 1 if problems else 0

@@ -11,6 +11,8 @@ import importlib.machinery
 import sys
 import warnings
 
+from chatmpc_core.api.errors import PluginAPIDeprecation
+
 MOVED = {
     "interfaces": "api.interfaces", "hookspecs": "api.hookspecs", "fields": "api.fields",
     "errors": "api.errors", "llm": "api.llm", "testing": "api.testing",
@@ -36,7 +38,7 @@ class _Alias(importlib.abc.Loader):
         warnings.warn(
             f"{self.old} moved to {self.new}; the old path works until chatmpc 0.4 "
             f"(import from chatmpc_core or {self.new})",
-            DeprecationWarning, stacklevel=4,
+            PluginAPIDeprecation, stacklevel=4,
         )
         module = importlib.import_module(self.new)
         self._own = (module.__spec__, module.__loader__)

@@ -6,6 +6,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+# Frozen plugins of earlier releases: installed and run by tests/compat, never collected here.
+collect_ignore = ["compat/frozen"]
 CONFIGS = ROOT / "configs"
 sys.path.insert(0, str(Path(__file__).parent))
 

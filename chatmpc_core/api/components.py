@@ -7,12 +7,14 @@ was built before it (environment, plant, the controller's parameters θ).
 
 from __future__ import annotations
 
+import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
+from chatmpc_core.api.errors import PluginAPIDeprecation
 from chatmpc_core.api.params import Params
 from chatmpc_core.api.world import Intent, Marker, Obstacle, ParameterSpec, Theta
 
@@ -41,10 +43,18 @@ class Plant(Component, ABC):
     dt: float
 
     @property
-    @abstractmethod
     def input_dim(self) -> int:
         """How many numbers u(k) has: the runtime refuses a controller output of another shape.
-        A plant declares it as a class attribute (``input_dim = 2``) or a property."""
+        A plant declares it as a class attribute (``input_dim = 2``) or a property.
+
+        Plugin API 1.0 had no ``input_dim``: a plant that declares none gets it derived from its
+        linear model (the columns of B), with a DeprecationWarning naming the plant; declaring it
+        is required from plugin API 2.0 (docs/plugins.md, compatibility policy)."""
+        dim = self.__dict__.get("_derived_input_dim")
+        if dim is None:
+            dim = derive_input_dim(self)
+            self.__dict__["_derived_input_dim"] = dim
+        return dim
 
     @abstractmethod
     def reset(self) -> np.ndarray:
@@ -78,6 +88,22 @@ class Plant(Component, ABC):
         integrator, straight wheels for a car whose speed loop is inside the plant. A plant
         with a better way to hold still overrides it."""
         return np.zeros(self.input_dim)
+
+    def events(self) -> dict | None:
+        """What a simulator said about the last ``step`` (called by the runtime after each):
+        ``{"collided_with": [names hit this step], "objects": {name: {"contact": bool,
+        "displacement_m": float, "toppled": bool}}}``, ``objects`` cumulative since ``reset``;
+        either key may be missing. The runtime adds ``collided_with`` to the trial's collisions
+        and reports ``objects`` in the trial's summary. None (the default): nothing to say."""
+        return None
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame of the simulator (H×W×3 uint8), or None where the plant cannot render
+        (the default). Asked for only when a view or the record wants frames."""
+        return None
+
+    def close(self) -> None:
+        """Release what the plant holds (a simulator, a window); called once the run is over."""
 
 
 @dataclass
@@ -190,3 +216,26 @@ class User(Component, ABC):
 
 
 __all__ = ['Component', 'Plant', 'Action', 'Controller', 'IntentExtractor', 'UpdaterState', 'ParameterUpdater', 'Observation', 'User']
+
+
+def declares_input_dim(plant: Plant) -> bool:
+    """Whether the plant's class declares ``input_dim`` itself (plugin API ≥ 1.1)."""
+    return type(plant).input_dim is not Plant.input_dim
+
+
+def derive_input_dim(plant: Plant, who: str | None = None) -> int:
+    """``input_dim`` of a plant of plugin API 1.0, which declares none: the columns of its linear
+    model's B. Warns (DeprecationWarning) naming the plant; TypeError where nothing tells."""
+    who = who or f"plant {type(plant).__qualname__} ({type(plant).__module__})"
+    model = type(plant).__dict__.get("linear_model") or next(
+        (c.__dict__["linear_model"] for c in type(plant).__mro__ if "linear_model" in c.__dict__), None)
+    if model is None:
+        raise TypeError(f"{who} declares no input_dim and has no linear model to derive it from: "
+                        "declare it (input_dim = N, how many numbers u(k) has)")
+    dim = int(np.shape(model(plant)[1])[1])
+    warnings.warn(
+        f"{who} declares no input_dim (plugin API 1.0); using {dim} from its linear model. "
+        f"Declare input_dim = {dim} in the plant's class: it is required from plugin API 2.0",
+        PluginAPIDeprecation, stacklevel=3,
+    )
+    return dim

@@ -72,3 +72,8 @@ class PluginError(Exception):
         verb = {"build": "failed to build", "load": "failed to load"}.get(stage, f"failed during {stage}")
         text = f"{kind} {name!r} (from distribution {distribution!r}) {verb}: {reason}"
         super().__init__(text + (f"\n  {hint}" if hint else ""))
+
+
+class PluginAPIDeprecation(DeprecationWarning):
+    """A plugin uses a form of the plugin API that still works but goes away at the next major
+    version (``chatmpc_core.PLUGIN_API``); ``chatmpc`` shows it on stderr, naming the plugin."""

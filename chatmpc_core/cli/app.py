@@ -7,6 +7,8 @@ core; heavy modules are imported inside the commands so that ``chatmpc --help`` 
 
 from __future__ import annotations
 
+import typer
+
 from chatmpc_core.cli import running  # noqa: F401 - each module registers its commands, in this order
 from chatmpc_core.cli import inspecting  # noqa: F401, I001
 from chatmpc_core.cli import study  # noqa: F401
@@ -16,7 +18,26 @@ from chatmpc_core.cli.running import _execute  # noqa: F401
 from chatmpc_core.runtime.lines import trial_line  # noqa: F401
 
 
+def _show_plugin_deprecations() -> None:
+    """Old forms of the plugin API still work, and say so once each on stderr, naming the plugin
+    (Python hides DeprecationWarnings raised outside ``__main__`` by default)."""
+    import warnings
+
+    from chatmpc_core.api.errors import PluginAPIDeprecation
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, PluginAPIDeprecation):
+            typer.echo(f"warning: {message}", err=True)
+        else:
+            default_show(message, category, filename, lineno, file, line)
+
+    default_show = warnings.showwarning
+    warnings.showwarning = show
+    warnings.filterwarnings("default", category=PluginAPIDeprecation)
+
+
 def main() -> None:
+    _show_plugin_deprecations()
     try:
         app()
     except KeyboardInterrupt:

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import warnings
+
 from dataclasses import dataclass, replace
 from pathlib import Path
+
+import numpy as np
 from typing import Any
 
 from chatmpc_core.config.builder import ComponentBuilder
 from chatmpc_core.config.loading import ExperimentConfig, RawConfig, load_config
-from chatmpc_core.api.errors import ComponentError, ConfigError
+from chatmpc_core.api.errors import ComponentError, ConfigError, PluginAPIDeprecation, PluginError
+from chatmpc_core.api.components import declares_input_dim, derive_input_dim
 from chatmpc_core.api.interfaces import (
     Context,
     Controller,
@@ -121,6 +126,8 @@ def build(
     plant = b.build("plant")
     b.context.plant = plant
     controller = b.build("controller")
+    if not declares_input_dim(plant):
+        _adopt_input_dim(plant, controller, b.components.entry("plant", config.plant.type))
     try:
         b.context.parameters = tuple(controller.parameters())
     except ValueError as exc:
@@ -135,6 +142,28 @@ def build(
         path = ("updater", *exc.field.split(".")) if exc.field else ("updater",)
         raise ConfigError(raw.problem(path, str(exc))) from None
     return Experiment(config, raw, registry, b.context, plant, controller, extractor, updater, user, interpreter)
+
+
+def _adopt_input_dim(plant, controller, entry) -> None:
+    """``input_dim`` for a plant of plugin API 1.0, which declares none: from its linear model,
+    else from the length of the controller's u at the initial state (both reset again at the
+    first trial). Each way warns (DeprecationWarning) naming the plugin."""
+    who = f"plant {entry.name!r} (plugin {entry.plugin!r}, distribution {entry.distribution!r})"
+    try:
+        dim = derive_input_dim(plant, who)
+    except TypeError as exc:
+        try:
+            x0 = plant.reset()
+            controller.reset(x0)
+            dim = int(np.asarray(controller.act(x0).u, dtype=float).reshape(-1).shape[0])
+        except Exception:  # noqa: BLE001 - reported as the plugin's fault below
+            raise PluginError("plant", entry.name, entry.distribution, "build", str(exc)) from None
+        warnings.warn(
+            f"{who} declares no input_dim (plugin API 1.0); using {dim}, the length of the "
+            f"controller's u. Declare input_dim = {dim} in the plant's class: it is required from "
+            "plugin API 2.0", PluginAPIDeprecation, stacklevel=2,
+        )
+    plant.__dict__["_derived_input_dim"] = dim
 
 
 def load_experiment(

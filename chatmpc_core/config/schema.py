@@ -57,6 +57,21 @@ class OutputConfig(Params):
     invert_y: bool = Field(
         False, description="Draw y downwards (left-handed maps such as CARLA's, where headings turn clockwise)."
     )
+    video: bool = Field(
+        False, description="Save a short video of each trial from the simulator's frames "
+        "(videos/trial_NN.gif; a plant that renders, and imageio: the sim extra)."
+    )
+    video_fps: float = Field(10.0, gt=0, le=60, description="Video frames per second of simulated time.")
+    video_width: int = Field(480, ge=32, le=4096, description="Video width at most, in pixels.")
+
+    @field_validator("video")
+    @classmethod
+    def _video_writer(cls, on: bool) -> bool:
+        import importlib.util
+
+        if on and importlib.util.find_spec("imageio") is None:
+            raise ValueError("needs imageio to write videos: pip install 'chatmpc[sim]'")
+        return on
 
 
 class ComponentBlock(BaseModel):

@@ -223,7 +223,13 @@ class StepFrame:
 class RunListener:
     """Watches a run; every method is called on the control thread and must not block. A
     listener that raises is reported once as a ``listener_error`` event and then ignored for
-    that method."""
+    that method.
+
+    ``frames_hz`` above zero asks for the simulator's frames (a plant whose ``render`` gives
+    them) at most that often: each comes to ``on_image`` as an H×W×3 uint8 array, the listener's
+    to keep (see :mod:`chatmpc_core.runtime.frames`)."""
+
+    frames_hz: float = 0.0
 
     def on_trial_start(self, trial: int, theta: dict, x0: list[float]) -> None: ...
     def on_step(self, frame: StepFrame) -> None: ...
@@ -231,3 +237,4 @@ class RunListener:
     def on_trial_end(self, stats: dict) -> None: ...
     def on_run_end(self, summary: dict) -> None: ...
     def on_event(self, kind: str, data: dict) -> None: ...
+    def on_image(self, trial: int, step: int, image) -> None: ...

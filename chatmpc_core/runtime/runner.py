@@ -33,6 +33,7 @@ from chatmpc_core.api.interfaces import Action, Observation
 from chatmpc_core.language.interpreter import Interpretation
 from chatmpc_core.records.writer import RECORD_FORMAT, Record
 from chatmpc_core.runtime.worker import InterpreterWorker, WorkerFault
+from chatmpc_core.runtime.frames import FrameTap
 from chatmpc_core.runtime.trials import _describe, _finite, _plan_points
 from chatmpc_core.runtime.trials import ObstacleField, TrajectorySchema, TrialStats, obstacle_dicts
 
@@ -90,6 +91,8 @@ class Runner:
         self._interrupted = False
         self._listener_failed: set[str] = set()
         self._summary_at = 0.0
+        self.frames = FrameTap(experiment.plant, experiment.config.output, getattr(self.listener, "frames_hz", 0)
+                               if self.watched else 0, record, lambda e: self._event("render_error", error=e))
 
     # --- the run -------------------------------------------------------------------------------
 
@@ -179,6 +182,7 @@ class Runner:
         self.control._enter("running", trial=trial, step=0)
         self._event("trial_start", trial=trial, theta=theta, x0=x)
         self.record.start_trajectory(trial, t.schema.columns)
+        self.frames.start()
         self._notify(self.listener.on_trial_start, trial, dict(theta), np.asarray(x, dtype=float).tolist())
         if not _finite(x):
             self._trial_error(t, 0, f"the plant's initial state is not finite: {x.tolist()}")
@@ -233,6 +237,12 @@ class Runner:
         if not _finite(x_next):
             return self._trial_error(t, k + 1, f"the plant's state is not finite after step {k}: {x_next.tolist()}")
         t.stats.path(self.field.path_distances(exp.plant.path(t.x, u, x_next, rt.path_samples)))
+        try:  # the simulator's own collisions and objects (Plant.events), then its frame if wanted
+            t.stats.simulator(exp.plant.events())
+        except Exception as exc:
+            return self._trial_error(t, k + 1, f"{exp.who('plant')} reported bad events: {_describe(exc)}", exc)
+        if (image := self.frames.step(k + 1)) is not None:
+            self._notify(self.listener.on_image, t.stats.index, k + 1, image)
         t.x = x_next
         self.control._at_step(k + 1)
         if self.progress:
@@ -298,6 +308,9 @@ class Runner:
             self.trials.remove(t.stats)
             self._event("trial_restart", trial=trial, step=t.stats.steps)
             return t.ended_by
+        t.stats.video, why = self.frames.finish(trial)
+        if t.stats.video or why:
+            self._event("video", trial=trial, path=t.stats.video, reason=why)
         t.stats.finish(t.ended_by, t.at_goal, self.exp.interpreter.theta,
                        obstacle_dicts(self.exp.controller.obstacles()))
         stats = t.stats.as_dict()

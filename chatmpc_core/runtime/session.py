@@ -82,7 +82,8 @@ def run_session(
     after an interruption, for the trials so far). ``listener.on_run_end`` gets the final
     summary once the record is complete. ``record``: write into this record instead of a
     :class:`RunRecord` in ``out_dir`` (a sweep's in-memory record; then ``out_dir`` may be
-    None, and figures are drawn only where it is given)."""
+    None, and figures are drawn only where it is given). Without ``record`` the plant is closed
+    (``Plant.close``) when the run ends; whoever passes a record may run the experiment again."""
     out = None if out_dir is None else Path(out_dir)
     if record is None and out is None:
         raise ValueError("run_session needs out_dir or a record")
@@ -101,6 +102,9 @@ def run_session(
         try:
             summary = runner.run(final=False)
         finally:
+            if own:  # the experiment ends with its record: release the simulator (Plant.close)
+                with contextlib.suppress(Exception):
+                    experiment.plant.close()
             if out is not None and figures and experiment.config.output.figures and runner.trials:
                 from chatmpc_core.records.figures import draw_all
 

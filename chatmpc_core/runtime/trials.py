@@ -7,8 +7,9 @@ one continuous path per step (the plant's motion between two samples); the summa
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -64,6 +65,8 @@ class TrialStats:
     controller_obstacles: list[dict] = field(default_factory=list)
     ended_by: str | None = None
     error: str | None = None
+    objects: dict[str, dict] = field(default_factory=dict)
+    video: str | None = None
 
     @classmethod
     def start(cls, index: int, prompts: list[str], theta: dict, environment: Environment) -> "TrialStats":
@@ -85,6 +88,33 @@ class TrialStats:
             self.min_path_distance[name] = min(self.min_path_distance.get(name, np.inf), float(d))
             if d < self.radii[name]:
                 self.collided_with.add(name)
+
+    def simulator(self, events: Any) -> None:
+        """What the plant's simulator said about a step (``Plant.events``): the obstacles it says
+        were hit join the collisions, the objects' outcomes (cumulative) replace the last ones.
+        ValueError for anything but that shape."""
+        if events is None:
+            return
+        if not isinstance(events, Mapping):
+            raise ValueError(f"events() must return a dict or None, not {type(events).__name__}")
+        hit = events.get("collided_with") or []
+        if isinstance(hit, str) or not all(isinstance(n, str) for n in hit):
+            raise ValueError(f"events()['collided_with'] must be a list of names, not {hit!r}")
+        self.collided_with.update(hit)
+        objects = events.get("objects")
+        if objects is None:
+            return
+        if not isinstance(objects, Mapping):
+            raise ValueError("events()['objects'] must map object names to their outcome")
+        out = {}
+        for name, o in objects.items():
+            if not isinstance(o, Mapping):
+                raise ValueError(f"events()['objects'][{name!r}] must be a dict")
+            moved = float(o.get("displacement_m", 0.0))
+            out[str(name)] = {"contact": bool(o.get("contact", False)),
+                              "displacement_m": moved if math.isfinite(moved) else None,
+                              "toppled": bool(o.get("toppled", False))}
+        self.objects = out
 
     def stepped(self, solve_time_ms: float, fallback: bool) -> None:
         self.steps += 1
@@ -123,6 +153,8 @@ class TrialStats:
             "ended_by": self.ended_by,
             "error": self.error,
             "complete": self.complete,
+            **({"objects": self.objects} if self.objects else {}),
+            **({"video": self.video} if self.video else {}),
         }
 
 

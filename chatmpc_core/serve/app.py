@@ -7,8 +7,9 @@ Protocol (JSON text frames). Client → server:
     {"type": "switch", "config": "<sibling config id>"}
 Server → client: ``hello`` (the whole state, on connect and after a switch), ``state`` (~25 Hz:
 latest frame, new trail points, control status, step rate), ``chat``, ``theta``, ``trial_start``,
-``trial_end``, ``run_state``, ``event``, ``error`` (a bad message; the connection stays open),
-``reload`` (a new session: ask for ``hello`` again).
+``trial_end``, ``run_state``, ``event``, ``image`` (the simulator's latest frame as a data URL,
+a few times a second, where the plant renders), ``error`` (a bad message; the connection stays
+open), ``reload`` (a new session: ask for ``hello`` again).
 """
 
 from __future__ import annotations
@@ -94,6 +95,11 @@ class Console:
                 if m.get("type") == "reload":
                     m = self.hello()
                 self.send_all(m)
+            if self.hub.image_due(cursor):  # the simulator's frame, encoded off the loop
+                with contextlib.suppress(Exception):
+                    image = await asyncio.to_thread(self.hub.image_message, cursor)
+                    if image is not None:
+                        self.send_all(image)
             # Every 1/25 s, or at once when a reply is ready.
             next_tick = max(next_tick + period, time.perf_counter())
             with contextlib.suppress(asyncio.TimeoutError):
@@ -140,6 +146,10 @@ class Console:
             return await self.switch(msg.get("config"))
         if kind == "hello":
             client.push(json.dumps(self.hello(), allow_nan=False, default=str))
+            if self.hub.image is not None:  # the latest simulator frame too
+                image = await asyncio.to_thread(self.hub.image_message)
+                if image is not None:
+                    client.push(json.dumps(image))
             return None
         return _error("unknown_type", f"unknown message type {kind!r}")
 
@@ -252,6 +262,10 @@ def create_app(console: Console) -> FastAPI:
         await websocket.accept()
         client = Client(websocket)
         client.push(json.dumps(console.hello(), allow_nan=False, default=str))
+        if console.hub.image is not None:  # and the simulator's latest frame
+            image = await asyncio.to_thread(console.hub.image_message)
+            if image is not None:
+                client.push(json.dumps(image))
         console.clients.add(client)
         sender = asyncio.create_task(_send_loop(client))
         try:

@@ -43,6 +43,10 @@ def jsonable(value: Any) -> Any:
 class Hub(RunListener):
     """A bounded latest-state buffer fed by the runner, read by the broadcaster."""
 
+    frames_hz = 5.0
+    """The simulator's frames (a plant that renders) a few times a second: the latest is kept,
+    encoded off the control thread and sent as an ``image`` message."""
+
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self.generation = 0
@@ -54,6 +58,8 @@ class Hub(RunListener):
         self.outbox: collections.deque = collections.deque(maxlen=1000)
         self.frame = None
         self.frame_seq = 0
+        self.image = None
+        self.image_seq = 0
         self.run_state = "loading"
         self.record_dir = ""
         self._ids = 0
@@ -78,6 +84,8 @@ class Hub(RunListener):
             self.outbox.append({"type": "reload"})
             self.frame = None
             self.frame_seq += 1
+            self.image = None
+            self.image_seq += 1
             self.run_state = "waiting"
             self._interval_ema = self._solve_ema = None
             self._examples = list(examples)
@@ -131,6 +139,29 @@ class Hub(RunListener):
             if solve is not None:
                 e = self._solve_ema
                 self._solve_ema = solve if e is None else 0.9 * e + 0.1 * solve
+
+    def on_image(self, trial, step, image) -> None:
+        with self._lock:
+            self.image = (int(trial), int(step), image)
+            self.image_seq += 1
+
+    def image_due(self, cursor: dict) -> bool:
+        """Whether a frame has come since ``cursor`` last sent one (read on the event loop)."""
+        return self.image is not None and cursor.get("image_seq") != self.image_seq
+
+    def image_message(self, cursor: dict | None = None) -> dict | None:
+        """The latest frame as an ``image`` message (encoding it: call off the event loop)."""
+        from chatmpc_core.serve.images import data_url
+
+        with self._lock:
+            image, seq = self.image, self.image_seq
+        if cursor is not None:
+            cursor["image_seq"] = seq
+        if image is None:
+            return None
+        trial, step, pixels = image
+        return {"type": "image", "trial": trial, "step": step, "src": data_url(pixels),
+                "width": int(pixels.shape[1]), "height": int(pixels.shape[0])}
 
     def on_interpretation(self, trial, step, result) -> None:
         data = result.as_dict() if hasattr(result, "as_dict") else dict(result)
@@ -187,6 +218,7 @@ class Hub(RunListener):
                 "trials": list(self.trials),
                 "trails": [{"trial": t["trial"], "points": list(t["points"])} for t in self.trails],
                 "frame": self._frame_dict(),
+                "image": self.image is not None,
                 "configs": configs,
                 "config": current,
                 "rates": self._rates(),

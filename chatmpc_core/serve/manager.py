@@ -77,6 +77,7 @@ def scene_of(exp, config: Path) -> dict:
             for s in exp.context.parameters
         ],
         "plant": cfg.plant.type,
+        "car": hasattr(exp.plant, "kinematic_model"),  # drawn as a car (bicycle, highway-env)
         "controller": cfg.controller.type,
         "extractor": cfg.extractor.type,
     }

@@ -17,7 +17,7 @@ from chatmpc_core.config.loading import RawConfig, allowed_roots
 from chatmpc_core.api.errors import ComponentError, ConfigError
 from chatmpc_core.api.interfaces import Context, ExplainingUser, ParameterSpec, ThetaUser
 from chatmpc_core.sweep.components import construct, finite, updater_params, user_params, vectorisable
-from chatmpc_core.sweep.keys import Locator, canonical, digest, set_dotted, short
+from chatmpc_core.sweep.keys import Locator, canonical, digest, round_significant, set_dotted, short
 from chatmpc_core.sweep.runs import Run, RunInputs
 from chatmpc_core.sweep.schema import NUMERIC, Block, Draw, ParameterEntry, SweepHeader, _value
 
@@ -105,10 +105,11 @@ class Expander:
             const.update(experiment=cell.experiment, set=list(cell.set), max_trials=cell.max_trials)
         # The inputs' JSON form (RunInputs.as_dict) is what the key hashes.
         # A run's identity: the cell's settings as canonical JSON, then its draw index and the
-        # exact bytes of its numbers (formatting 10^5 runs' floats as text would be the slowest
-        # part of a large sweep).
+        # bytes of its numbers rounded to 12 significant digits, so that another build of numpy,
+        # whose drawn values may differ in the last bit, names and seeds the same runs
+        # (formatting 10^5 runs' floats as text would be the slowest part of a large sweep).
         head = canonical({**const, "parameters": names, "numeric": [k for k, v in values.items() if v is not None]})
-        numbers = np.concatenate([v for v in values.values() if v is not None], axis=1).astype(">f8")
+        numbers = round_significant(np.concatenate([v for v in values.values() if v is not None], axis=1)).astype(">f8")
         as_lists = {name: (arr.tolist() if arr is not None else None) for name, arr in values.items()}
         for draw in range(cell.draws):
             per = {name: (dict(zip(names, rows[draw])) if rows is not None else {})

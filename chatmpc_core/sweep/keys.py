@@ -8,6 +8,7 @@ import hashlib
 import json
 from typing import Any, Iterable
 
+import numpy as np
 from pydantic import ValidationError
 
 from chatmpc_core.api.errors import Problem
@@ -15,6 +16,19 @@ from chatmpc_core.config.loading import RawConfig, problems_from
 
 def canonical(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+KEY_DIGITS = 12
+"""Significant digits of the numbers a run's key and seed are made from."""
+
+
+def round_significant(values: Any, digits: int = KEY_DIGITS) -> np.ndarray:
+    """``values`` rounded to ``digits`` significant digits (0, ±inf and NaN kept as they are)."""
+    a = np.array(values, dtype=float)
+    ok = np.isfinite(a) & (a != 0)
+    scale = 10.0 ** (digits - 1 - np.floor(np.log10(np.abs(a[ok]))))
+    a[ok] = np.rint(a[ok] * scale) / scale
+    return a
 
 
 def digest(text: str) -> bytes:

@@ -5,7 +5,7 @@
   const COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
   const S = { scene: null, frame: null, trails: [], chat: new Map(), thetaHistory: [], trials: [],
     status: {}, rates: {}, state: "", configs: [], config: "", record: "", dirty: true, ws: null,
-    bounds: null, frames: 0 };
+    bounds: null, frames: 0, images: 0 };
   window.chatmpc = S; // for tests and the curious: the page's state
 
   // ---- connection ----------------------------------------------------------------------
@@ -38,12 +38,14 @@
       case "notice": return;
       case "event": if (m.kind === "solver_fallback") showError("solver fallback at step " + (m.data && m.data.step)); return;
       case "reload": return send({ type: "hello" });
+      case "image": return showImage(m);
     }
   }
   function hello(m) {
     S.scene = m.scene; S.frame = m.frame; S.trails = m.trails; S.thetaHistory = m.theta_history;
     S.trials = m.trials; S.status = m.status || {}; S.rates = m.rates || {}; S.state = m.state;
     S.configs = m.configs; S.config = m.config; S.record = m.record; S.bounds = null;
+    if (!m.image) $("sim-panel").hidden = true; // a new session: its frames come as they render
     S.chat = new Map(); $("chat").replaceChildren();
     for (const e of m.chat) addChat(e);
     $("exp-name").textContent = m.scene.name || "";
@@ -60,6 +62,14 @@
     }
     S.status = m.status || S.status; S.rates = m.rates || S.rates; if (m.state) S.state = m.state;
     S.dirty = true; renderState();
+  }
+
+  // the simulator's own view (a plant that renders): its latest frame, a few times a second
+  function showImage(m) {
+    const img = $("sim-frame"); img.src = m.src; S.images++;
+    $("views").classList.toggle("beside", m.width / Math.max(m.height, 1) < 2);
+    $("sim-caption").textContent = `simulator (${S.scene ? S.scene.plant : "plant"}) · trial ${m.trial} · step ${m.step}`;
+    $("sim-panel").hidden = false;
   }
 
   // ---- chat ----------------------------------------------------------------------------
@@ -151,8 +161,15 @@
       g.stroke(); hist.forEach((h, k) => { g.beginPath(); g.arc(X(k), Y(h[p.name]), 2.5, 0, 7); g.fill(); }); g.lineWidth = 1;
     });
   }
+  function objectsText(objects) {
+    return Object.entries(objects || {}).map(([name, o]) => {
+      const moved = o.displacement_m || 0, what = o.toppled ? "toppled" : o.contact ? "touched" : "untouched";
+      return `${name} ${what}` + (moved >= 0.005 ? ` (moved ${moved.toFixed(2)} m)` : "");
+    }).join(", ");
+  }
   function renderTrials() {
     const body = $("trials").tBodies[0]; body.replaceChildren();
+    const withObjects = S.trials.some((t) => t.objects); $("th-objects").hidden = !withObjects;
     for (const t of [...S.trials].sort((a, b) => a.index - b.index)) {
       const tr = el("tr");
       tr.appendChild(el("td", null, String(t.index))); tr.appendChild(el("td", null, String(t.steps)));
@@ -160,6 +177,7 @@
       tr.appendChild(el("td", t.collided ? "no" : "yes", t.collided ? (t.collided_with || []).join(", ") : "none"));
       const cl = t.min_clearance || {};
       tr.appendChild(el("td", null, Object.keys(cl).map((k) => `${k} ${fmt(cl[k])} m`).join(", ")));
+      if (withObjects) tr.appendChild(el("td", Object.values(t.objects || {}).some((o) => o.toppled) ? "no" : null, objectsText(t.objects)));
       body.appendChild(tr);
     }
   }
@@ -239,7 +257,7 @@
     const hasHeading = f.heading !== null && f.heading !== undefined;
     const [hx, hy] = hasHeading ? P(f.position[0] + Math.cos(f.heading), f.position[1] + Math.sin(f.heading)) : [px + 1, py];
     const angle = Math.atan2(hy - py, hx - px);
-    if (hasHeading && sc.plant === "bicycle") {
+    if (hasHeading && (sc.plant === "bicycle" || sc.car)) {
       // a car, 4.5 m × 1.9 m to scale (never smaller than 16 × 8 px), windscreen forward
       const len = Math.max(4.5 * s, 16), wid = Math.max(1.9 * s, 8);
       g.save(); g.translate(px, py); g.rotate(angle);
