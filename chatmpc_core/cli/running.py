@@ -144,8 +144,14 @@ def serve(
         import webbrowser
 
         webbrowser.open(served.url)
+    from chatmpc_core.runtime.session import sigterm_as_interrupt
+
+    # uvicorn takes SIGINT and SIGTERM while it serves, shuts down, then raises the signal again
+    # once its own handlers are gone: here it becomes KeyboardInterrupt, so that the record is
+    # completed below and the exit status is 130 for both, as for ``chatmpc run``.
     try:
-        served.server.run()
+        with sigterm_as_interrupt():
+            served.server.run()
     finally:
         served.manager.stop()
         for path in served.records:

@@ -219,8 +219,8 @@ def test_a_page_that_stops_reading_never_blocks_the_sender():
     assert client.lagging and client.queue.qsize() == 4
 
 
-@pytest.mark.parametrize("signame", ["SIGTERM"])  # uvicorn handles SIGINT (Ctrl-C) the same way
-def test_a_signal_to_chatmpc_serve_completes_the_record(tmp_path, signame):
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT"])
+def test_a_signal_to_chatmpc_serve_completes_the_record_and_exits_130(tmp_path, signame):
     import signal
     import subprocess
     import sys
@@ -247,9 +247,11 @@ def test_a_signal_to_chatmpc_serve_completes_the_record(tmp_path, signame):
             ws.send(json.dumps({"type": "control", "action": "start"}))
             recv_until(ws, lambda m: m["type"] == "state" and m["frame"] and m["frame"]["step"] >= 3)
             proc.send_signal(getattr(signal, signame))
-        proc.wait(timeout=60)
+        status = proc.wait(timeout=60)
     finally:
         proc.kill()
+    # The parent sees the status the README promises, not death by the signal (-15).
+    assert status == 130, (status, proc.stderr.read())
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] and summary["trials"] and summary["trials"][0]["steps"] >= 3
     assert (out / "figures" / "trajectories.png").is_file()
