@@ -37,6 +37,18 @@ class KinematicModelPlant(Protocol):
     def kinematic_model(self) -> Any: ...
 
 
+@runtime_checkable
+class ReplayingUser(Protocol):
+    """a user that says a record's prompts again (``chatmpc replay``)
+
+    The replay's record asks it which recorded prompt an event replays, and after each trial
+    which recorded prompts it could not say (the trial ended before their moment)."""
+
+    def claim(self, kind: str, text: str) -> dict | None: ...
+
+    def missed(self, trial: int, last_trial: bool) -> list[dict]: ...
+
+
 # --- capabilities of simulated users (what a sweep may ask of them) ----------------------------
 #
 # Protocols: a user has the capability when it has these members; nothing needs to inherit them.
@@ -99,4 +111,4 @@ def capability_text(protocol: type) -> str:
     doc = (protocol.__doc__ or protocol.__name__).strip()
     return doc.splitlines()[0]
 
-__all__ = ['LinearModelPlant', 'KinematicModelPlant', 'ThetaUser', 'ExplainingUser', 'BatchRule', 'VectorisableUser', 'capability_text']
+__all__ = ['LinearModelPlant', 'KinematicModelPlant', 'ReplayingUser', 'ThetaUser', 'ExplainingUser', 'BatchRule', 'VectorisableUser', 'capability_text']

@@ -151,7 +151,16 @@ class Controller(Component, ABC):
 
 
 class IntentExtractor(Component, ABC):
-    """f_int: prompt → update marker s ∈ {-1,0,+1}^q. Unknown prompts give the zero marker."""
+    """f_int: prompt → update marker s ∈ {-1,0,+1}^q. Unknown prompts give the zero marker.
+
+    Declared capabilities (read by the interpreter and ``eval-intents``; defaults: not said):
+    ``intents``, the intents it answers (``IntentSpec``: name, marker, examples), where it has a
+    fixed set; ``time_budget_s``, its own time budget per prompt; ``build_seconds``, how long
+    building it took (loading and embedding)."""
+
+    intents: Sequence[Any] = ()
+    time_budget_s: float | None = None
+    build_seconds: float | None = None
 
     @abstractmethod
     def extract(self, prompt: str) -> Intent:

@@ -20,6 +20,7 @@ import numpy as np
 
 from chatmpc_core.api.errors import ConfigError, Problem
 from chatmpc_core.api.interfaces import Intent, IntentExtractor
+from chatmpc_core.language.intents import IntentSpec
 
 NONE = "none"
 QUESTION = "question"
@@ -108,25 +109,27 @@ def read_dataset(
 
 def known_intents(extractor: IntentExtractor) -> set[str] | None:
     """The intent names an extractor can answer, when it says (learned and regex ones do)."""
-    intents = getattr(extractor, "intents", None)
-    if not intents:
+    if not extractor.intents:
         return None
-    return {getattr(i, "name", i) for i in intents}
+    return {_intent_name(i) for i in extractor.intents}
+
+
+def _intent_name(intent) -> str:
+    return intent if isinstance(intent, str) else intent.name
 
 
 def intent_markers(extractor: IntentExtractor) -> dict[str, dict[str, int]]:
     """Intent name → its marker's non-zero components, for extractors whose intents carry one."""
     out = {}
-    for i in getattr(extractor, "intents", None) or ():
-        marker = getattr(i, "marker", None)
-        if isinstance(marker, dict):
-            out[getattr(i, "name", str(i))] = {k: v for k, v in marker.items() if v}
+    for i in extractor.intents:
+        if isinstance(i, IntentSpec) and isinstance(i.marker, dict):
+            out[i.name] = {k: v for k, v in i.marker.items() if v}
     return out
 
 
 def parameter_names(extractor: IntentExtractor) -> list[str] | None:
     """The controller's parameter names the extractor was built for, when known."""
-    specs = getattr(getattr(extractor, "context", None), "parameters", None)
+    specs = extractor.context.parameters if extractor.context is not None else None
     return [s.name for s in specs] if specs else None
 
 
@@ -273,8 +276,7 @@ def evaluate(config: Path, dataset: Path, overrides: list[str] | None = None) ->
         "config": str(config), "dataset": str(dataset),
         **evaluate_extractor(extractor, samples, parameters),
     }
-    own = getattr(extractor, "build_seconds", None)
-    result["build_seconds"] = {"experiment": built, "extractor": own}
+    result["build_seconds"] = {"experiment": built, "extractor": extractor.build_seconds}
     return result
 
 

@@ -109,7 +109,7 @@ class Interpreter:
 
     def __post_init__(self) -> None:
         if self.time_budget_s is None:
-            own = getattr(self.extractor, "time_budget_s", None)
+            own = self.extractor.time_budget_s
             self.time_budget_s = float(own) if own else DEFAULT_TIME_BUDGET_S
         if not self.history:
             self.history = [self.updater.initial(self.specs)]

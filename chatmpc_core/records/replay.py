@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from chatmpc_core.config.loading import apply_overrides, load_raw, validate_top
+from chatmpc_core.api.capabilities import ReplayingUser
 from chatmpc_core.api.errors import ConfigError, Problem
 from chatmpc_core.config.experiment import Experiment, build
 from chatmpc_core.records.writer import RunRecord
@@ -163,13 +164,13 @@ class ReplayRecord(RunRecord):
         self.trials = trials
 
     def event(self, kind: str, **data) -> None:
-        claim = getattr(self.user, "claim", None)
-        if claim is not None and kind in ("prompt", "interpretation"):
-            origin = claim(kind, data.get("prompt"))
+        replaying = isinstance(self.user, ReplayingUser)
+        if replaying and kind in ("prompt", "interpretation"):
+            origin = self.user.claim(kind, data.get("prompt"))
             if origin is not None:
                 data = {**data, "source": "replay", "replayed_from": origin}
         super().event(kind, **data)
-        if kind == "trial_end" and hasattr(self.user, "missed"):
+        if kind == "trial_end" and replaying:
             trial = int(data.get("index", 0))
             last = trial >= self.trials
             for moved in self.user.missed(trial, last):

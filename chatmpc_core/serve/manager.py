@@ -14,6 +14,8 @@ import yaml
 
 from chatmpc_core.runtime.chat import NO_USER
 from chatmpc_core.api.errors import ConfigError
+from chatmpc_core.api.capabilities import KinematicModelPlant
+from chatmpc_core.language.intents import IntentSpec
 from chatmpc_core.serve.hub import Hub
 
 DEFAULT_TRIALS = 100
@@ -37,17 +39,8 @@ def sibling_configs(config: Path) -> list[dict]:
 
 
 def example_sentences(exp) -> list[str]:
-    """The first example sentence of each intent in the extractor's intents file."""
-    from chatmpc_core.language.intents import load_intents
-
-    path = getattr(getattr(exp.extractor, "params", None), "intents", None)
-    if path is None:
-        return []
-    try:
-        intents = load_intents(exp.context.resolve(path))
-    except (ConfigError, OSError):
-        return []
-    return [i.examples[0] for i in intents if i.examples]
+    """The first example sentence of each intent the extractor declares it answers."""
+    return [i.examples[0] for i in exp.extractor.intents if isinstance(i, IntentSpec) and i.examples]
 
 
 def scene_of(exp, config: Path) -> dict:
@@ -77,7 +70,7 @@ def scene_of(exp, config: Path) -> dict:
             for s in exp.context.parameters
         ],
         "plant": cfg.plant.type,
-        "car": hasattr(exp.plant, "kinematic_model"),  # drawn as a car (bicycle, highway-env)
+        "car": isinstance(exp.plant, KinematicModelPlant),  # drawn as a car (bicycle, highway-env)
         "controller": cfg.controller.type,
         "extractor": cfg.extractor.type,
     }
@@ -93,7 +86,7 @@ def _can_predict_plan(config: Path, sets: list[str]) -> bool:
         cls = load_registry().get("controller", cfg.controller.type).cls
     except KeyError:
         return False  # the build reports the unknown type
-    return "predict_plan" in getattr(getattr(cls, "Params", None), "model_fields", {})
+    return "predict_plan" in cls.Params.model_fields
 
 
 class SessionManager:

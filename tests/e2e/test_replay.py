@@ -269,7 +269,21 @@ def test_a_format_1_record_loads_and_replays(chatmpc, tmp_path):
     new, old_summary = _without_timings(_summary(out)), _without_timings(rec.summary)
     assert new["record_format"] == 2
     assert {k: new[k] for k in old_summary if k != "trials"} == {k: v for k, v in old_summary.items() if k != "trials"}
-    assert [{k: t[k] for k in o} for t, o in zip(new["trials"], old_summary["trials"])] == old_summary["trials"]
+    # Distances agree within the QP solver's tolerance: the record may come from another solver
+    # build or machine (floats are never compared to the last bit).
+    replayed = [{k: t[k] for k in o} for t, o in zip(new["trials"], old_summary["trials"])]
+    assert _close(replayed, old_summary["trials"]), (replayed, old_summary["trials"])
+
+
+def _close(got, want, rel=1e-5, abs_=1e-6) -> bool:
+    """Equal, floats within ``rel`` / ``abs_`` (nested dicts and lists)."""
+    if isinstance(want, dict):
+        return isinstance(got, dict) and got.keys() == want.keys() and all(_close(got[k], want[k]) for k in want)
+    if isinstance(want, list):
+        return isinstance(got, list) and len(got) == len(want) and all(map(_close, got, want))
+    if isinstance(want, float):
+        return got == pytest.approx(want, rel=rel, abs=abs_)
+    return got == want
 
 
 def _truncate(src: Path, dst: Path) -> Path:
