@@ -8,8 +8,9 @@
     python benchmarks/bench_intents.py --markers --round 1  # an earlier round's sets
 
 Each alternative is the experiment's config with ``--set`` overrides, scored by
-``chatmpc_core.evaluation.evaluate`` (the same code as ``chatmpc eval-intents``). Torch runs on
-one thread. "med ms" and "p90 ms" are wall time per prompt, "cpu ms" the thread's processor time
+``chatmpc_core.language.evaluation.evaluate`` (the same code as ``chatmpc eval-intents``). The
+sentence model runs on one thread (``--threads``: NumPy's BLAS, which runs the default model, and
+torch alike). "med ms" and "p90 ms" are wall time per prompt, "cpu ms" the thread's processor time
 (the cost on an idle machine, when others share it). The library imports are timed on their own,
 before the first build.
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -102,7 +104,7 @@ def encoder_ms(datasets: list[Path]) -> tuple[float, float]:
     import numpy as np
 
     from chatmpc_core import Context
-    from chatmpc_core.evaluation import read_dataset
+    from chatmpc_core.language.evaluation import read_dataset
     from chatmpc_plugins.extractors.embedding import load_embedder
 
     embedder = load_embedder(None, Context(base_dirs=(ROOT / "configs",), parameters=()))
@@ -119,7 +121,7 @@ def encoder_ms(datasets: list[Path]) -> tuple[float, float]:
 
 def run_markers(args) -> list[dict]:
     """Exact match, any wrong sign, rejection, questions and latency on the full-marker sets."""
-    from chatmpc_core.evaluation import evaluate
+    from chatmpc_core.runtime.scoring import evaluate
 
     (dev, holdout), marker_sets = MARKER_ROUNDS[args.round]
     splits = [sp for sp in ([dev, holdout] if args.holdout else [dev]) if sp is not None]  # round 6: no dev split
@@ -179,13 +181,15 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="write every result here")
     args = parser.parse_args()
 
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(args.threads)  # read when numpy and torch load, just below
     start = time.perf_counter()
     import torch
 
     torch.set_num_threads(args.threads)
     torch_s = time.perf_counter() - start
     imports_s = time_imports()
-    from chatmpc_core.evaluation import evaluate
+    from chatmpc_core.runtime.scoring import evaluate
 
     print(f"imports: torch {torch_s:.2f} s, sentence-transformers + scikit-learn {imports_s:.2f} s; "
           f"torch threads {torch.get_num_threads()}")

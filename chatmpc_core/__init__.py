@@ -11,7 +11,7 @@ from chatmpc_core._lazy import lazy_exports
 
 __version__ = "0.2.0"
 
-PLUGIN_API = "1.1.0"
+PLUGIN_API = "1.2.0"
 """The plugin API's version (semver): a plugin written for API 1.x runs on every 1.y, y ≥ x (old
 forms kept with a DeprecationWarning for one minor version); 2.0 may break it (docs/plugins.md)."""
 
@@ -48,6 +48,7 @@ _EXPORTS = {
             "ParameterUpdater",
             "Params",
             "Plant",
+            "Target",
             "Theta",
             "ThetaUser",
             "UpdaterState",

@@ -15,15 +15,15 @@ from chatmpc_core.api.errors import PluginAPIDeprecation
 
 MOVED = {
     "interfaces": "api.interfaces", "hookspecs": "api.hookspecs", "fields": "api.fields",
-    "errors": "api.errors", "llm": "api.llm", "testing": "api.testing",
-    "registry": "config.registry", "builder": "config.builder", "experiment": "config.experiment",
+    "errors": "api.errors", "llm": "api.llm", 
+    "registry": "config.registry", "builder": "config.builder", "experiment": "runtime.experiment",
     "resources": "api.resources",
     "intents": "language.intents", "interpreter": "language.interpreter",
     "updating": "language.updating", "evaluation": "language.evaluation",
     "simulated": "language.simulated", "theory": "language.theory",
     "control": "runtime.control", "session": "runtime.session", "trials": "runtime.trials",
     "chat": "runtime.chat",
-    "record": "records.writer", "replay": "records.replay", "compare": "records.compare",
+    "record": "records.writer", "replay": "runtime.replay", "compare": "records.compare",
     "figures": "records.figures",
 }
 """Old module (under ``chatmpc_core``) -> its new home. ``config``, ``runtime``, ``records`` and

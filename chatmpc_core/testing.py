@@ -1,9 +1,9 @@
 """Test a plugin without installing it.
 
-In a test module (or with ``pytest_plugins = ["chatmpc_core.api.testing"]`` in the top-level
+In a test module (or with ``pytest_plugins = ["chatmpc_core.testing"]`` in the top-level
 ``conftest.py``)::
 
-    from chatmpc_core.api.testing import chatmpc_plugins  # noqa: F401  (the fixture)
+    from chatmpc_core.testing import chatmpc_plugins  # noqa: F401  (the fixture)
 
     import my_plugin
 
@@ -60,7 +60,7 @@ class PluginHarness:
 
     def load(self, config: str | Path, overrides: list[str] | None = None) -> Any:
         """Load and build an experiment (every component) with the registered plugins."""
-        from chatmpc_core.config.experiment import load_experiment
+        from chatmpc_core.runtime.experiment import load_experiment
 
         return load_experiment(config, overrides)
 
@@ -78,5 +78,5 @@ class PluginHarness:
 
 @pytest.fixture
 def chatmpc_plugins(monkeypatch: pytest.MonkeyPatch) -> PluginHarness:
-    """Register plugin modules without installing them; see :mod:`chatmpc_core.api.testing`."""
+    """Register plugin modules without installing them; see :mod:`chatmpc_core.testing`."""
     return PluginHarness(monkeypatch)

@@ -1,5 +1,6 @@
 """What a plugin author imports: the interfaces of the loop, the hooks, parameter fields,
-errors, language-model backends and testing helpers (``chatmpc_core`` re-exports the main names)."""
+errors and language-model backends (``chatmpc_core`` re-exports the main names; the test
+fixture is ``chatmpc_core.testing``, which imports pytest)."""
 
 from chatmpc_core._lazy import lazy_exports
 
@@ -14,6 +15,7 @@ _EXPORTS = {
     "Option": "interfaces",
     "Clarification": "interfaces",
     "Intent": "interfaces",
+    "Target": "interfaces",
     "Plant": "interfaces",
     "Action": "interfaces",
     "Controller": "interfaces",
@@ -60,9 +62,6 @@ _EXPORTS = {
     "Deadline": "llm",
     "call_with_deadline": "llm",
     "match_label": "llm",
-    "CliResult": "testing",
-    "PluginHarness": "testing",
-    "chatmpc_plugins": "testing",
 }
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

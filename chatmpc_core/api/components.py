@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import warnings
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
 from chatmpc_core.api.errors import PluginAPIDeprecation
 from chatmpc_core.api.params import Params
-from chatmpc_core.api.world import Intent, Marker, Obstacle, ParameterSpec, Theta
+from chatmpc_core.api.world import Intent, Marker, Obstacle, ParameterSpec, Target, Theta
 
 
 class Component:
@@ -169,11 +169,17 @@ class IntentExtractor(Component, ABC):
 
 @dataclass(frozen=True)
 class UpdaterState:
-    """Everything the updater needs to go on: θ(τ), η(τ) and the last non-zero marker per θ_i."""
+    """Everything the updater needs to go on: θ(τ), η(τ) and the last non-zero marker per θ_i.
+
+    Plugin API 1.2 adds two optional parts: ``targets``, the standing numeric requests by
+    parameter (:class:`Target`), and ``memory``, whatever else a law keeps (the robust law's
+    record of where each sign was said, the trials' observations)."""
 
     theta: dict[str, float]
     eta: dict[str, float]
     last_sign: dict[str, int]
+    targets: Mapping[str, Target] = field(default_factory=dict)
+    memory: Mapping[str, Any] = field(default_factory=dict)
 
 
 class ParameterUpdater(Component, ABC):
@@ -186,6 +192,20 @@ class ParameterUpdater(Component, ABC):
     @abstractmethod
     def update(self, state: UpdaterState, marker: Marker) -> UpdaterState:
         """One step of the update law; must return a state with θ inside its bounds."""
+
+    def update_with_targets(self, state: UpdaterState, marker: Marker,
+                            targets: Mapping[str, Target]) -> UpdaterState:
+        """A prompt that also gave numbers (``Intent.targets``, plugin API 1.2). The default
+        ignores them: ``update(state, marker)``. An updater that keeps standing requests stores
+        them in the state's ``targets``."""
+        return self.update(state, marker)
+
+    def after_trial(self, state: UpdaterState, outcome: Mapping[str, Any]) -> UpdaterState | None:
+        """Called after each trial with its outcome (``TrialStats.as_dict``: ``min_clearance``
+        per object, ``theta``, ...; plugin API 1.2). An updater that keeps standing requests
+        returns the state that moves θ towards them (and remembers what it saw); None (the
+        default): nothing changes."""
+        return None
 
 
 @dataclass(frozen=True)

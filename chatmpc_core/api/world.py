@@ -4,7 +4,7 @@ questions an extractor may ask back."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping
 
 
@@ -82,12 +82,53 @@ class Clarification:
 
 
 @dataclass(frozen=True)
+class Target:
+    """A request with a number: the trial's evaluation output ``quantity`` for ``object`` (the
+    closest clearance to its edge, metres, by default) should be at least ``lower`` and at most
+    ``upper`` (None: no limit on that side). ``text``: the words it was read from."""
+
+    lower: float | None = None
+    upper: float | None = None
+    object: str | None = None
+    """The object the number is about; None: the one named like the parameter."""
+    quantity: str = "min_clearance"
+    text: str = ""
+
+    def __post_init__(self) -> None:
+        for side in (self.lower, self.upper):
+            if side is not None and not math.isfinite(side):
+                raise ValueError(f"a target's limits must be finite numbers, got {side}")
+        if self.lower is None and self.upper is None:
+            raise ValueError("a target needs a lower limit, an upper limit or both")
+        if self.lower is not None and self.upper is not None and self.lower > self.upper:
+            raise ValueError(f"a target's lower limit {self.lower} is above its upper limit {self.upper}")
+
+    def holds(self, value: float) -> bool:
+        return (self.lower is None or value >= self.lower) and (self.upper is None or value <= self.upper)
+
+    def describe(self) -> str:
+        """'≥ 1.50 m', '≤ 0.30 m' or '1.00–2.00 m'."""
+        if self.upper is None:
+            return f"≥ {self.lower:.2f} m"
+        if self.lower is None:
+            return f"≤ {self.upper:.2f} m"
+        return f"{self.lower:.2f}–{self.upper:.2f} m"
+
+    def as_dict(self) -> dict:
+        return {"lower": self.lower, "upper": self.upper, "object": self.object,
+                "quantity": self.quantity, "text": self.text}
+
+
+@dataclass(frozen=True)
 class Intent:
     """What an extractor understood of a prompt.
 
     ``marker`` may set several components at once ({vase: -1, toy: +1}). With a
     ``clarification`` the extractor could not tell its options apart: the interpreter changes
-    nothing and asks the question; the person's next words pick an option.
+    nothing and asks the question; the person's next words pick an option. ``targets``
+    (plugin API 1.2, optional): numbers the prompt gave, by parameter ("at least 1.5 m from the
+    vase" → {vase: Target(lower=1.5)}); updaters that keep standing requests use them, others
+    ignore them.
     """
 
     prompt: str
@@ -97,6 +138,7 @@ class Intent:
     understood: bool
     description: str = ""
     clarification: Clarification | None = None
+    targets: dict[str, Target] = field(default_factory=dict)
 
     @classmethod
     def not_understood(cls, prompt: str, confidence: float = 0.0) -> "Intent":
@@ -110,4 +152,4 @@ class Intent:
             clarification=clarification,
         )
 
-__all__ = ['Obstacle', 'Environment', 'ParameterSpec', 'Option', 'Clarification', 'Intent', 'Theta', 'Marker']
+__all__ = ['Obstacle', 'Environment', 'ParameterSpec', 'Option', 'Clarification', 'Target', 'Intent', 'Theta', 'Marker']

@@ -99,7 +99,7 @@ def interpret(
 ):
     """Run only the interpreter on prompts (θ accumulates across them)."""
     from chatmpc_core.api.errors import ConfigError
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     from chatmpc_core.records.writer import strict_json
 
@@ -149,7 +149,8 @@ def eval_intents(
     overrides: Optional[List[str]] = SetOption,
 ):
     """Accuracy, exact markers, wrong signs, confusion, questions, rejection and latency of an extractor."""
-    from chatmpc_core.language.evaluation import evaluate, format_report
+    from chatmpc_core.language.evaluation import format_report
+    from chatmpc_core.runtime.scoring import evaluate
 
     result = evaluate(config, dataset, overrides)
     typer.echo(json.dumps(result, indent=2, ensure_ascii=False) if as_json else format_report(result))

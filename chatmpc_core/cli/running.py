@@ -22,7 +22,7 @@ def run(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ):
     """Run an experiment and write its record."""
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     exp = load_experiment(config, overrides)
     _execute(exp, out or _default_out(exp.config.name), quiet=quiet)
@@ -75,7 +75,7 @@ def validate(
     overrides: Optional[List[str]] = SetOption,
 ):
     """Check a config (and build its components) without running it."""
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     exp = load_experiment(config, overrides)
     _report_failures(exp.registry)
@@ -95,7 +95,7 @@ def chat(
 ):
     """Talk to the controller at the terminal; each reply prints at once. Enter runs the next trial, 'quit' stops."""
     from chatmpc_core.runtime.chat import NO_USER, terminal_chat
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
 
     sets = [NO_USER, *(overrides or [])]  # the person is the user: the config's says nothing
@@ -170,7 +170,7 @@ def replay(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ):
     """Say a record's prompts again, each at the moment it was said, to its setup or another."""
-    from chatmpc_core.records.replay import prepare
+    from chatmpc_core.runtime.replay import prepare
 
     plan = prepare(record, config, overrides)
     for message in plan.messages:

@@ -1,5 +1,5 @@
-"""Reading configs and building experiments: safe YAML with locations, composition and overrides,
-the schema, the plugin registry and the one component builder."""
+"""Reading configs: safe YAML with locations, composition and overrides, the schema, the plugin
+registry and the one component builder (experiments are assembled in ``chatmpc_core.runtime``)."""
 
 from chatmpc_core._lazy import lazy_exports
 
@@ -46,11 +46,6 @@ _EXPORTS = {
     "ComponentBuilder": "builder",
     "describe": "builder",
     "default_builder": "builder",
-    "Experiment": "experiment",
-    "environment_of": "experiment",
-    "Builder": "experiment",
-    "build": "experiment",
-    "load_experiment": "experiment",
 }
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

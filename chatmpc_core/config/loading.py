@@ -226,6 +226,6 @@ def validate_params(raw: RawConfig, block_name: str, cls: type, context: Any) ->
 
 def load_config(path: str | Path, overrides: list[str] | None = None) -> tuple[ExperimentConfig, RawConfig]:
     """Read, compose, override and validate the top level of a config (components come later,
-    in :func:`chatmpc_core.config.experiment.build`, once the registry knows their models)."""
+    in :func:`chatmpc_core.runtime.experiment.build`, once the registry knows their models)."""
     raw = apply_overrides(load_raw(path), list(overrides or []))
     return validate_top(raw), raw

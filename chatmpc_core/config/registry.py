@@ -32,7 +32,7 @@ KINDS: dict[str, str] = {
 }
 HOOKS = set(KINDS.values())
 
-# Plugins registered by ``chatmpc_core.api.testing`` (without installing them):
+# Plugins registered by ``chatmpc_core.testing`` (without installing them):
 # (name, module, distribution).
 TEST_PLUGINS: list[tuple[str, object, str]] = []
 
@@ -200,7 +200,7 @@ def load_registry(extra_plugins: tuple[tuple[str, ModuleType | object], ...] = (
 
     A plugin whose import or registration fails is recorded in ``failures`` with the reason, and
     every other plugin keeps working. ``extra_plugins`` (name, module) are registered as well, as
-    tests do with fakes (see also :mod:`chatmpc_core.api.testing`).
+    tests do with fakes (see also :mod:`chatmpc_core.testing`).
     """
     registry = Registry()
     pm = pluggy.PluginManager(ENTRY_POINT_GROUP)

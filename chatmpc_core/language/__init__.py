@@ -41,7 +41,6 @@ _EXPORTS = {
     "intent_markers": "evaluation",
     "parameter_names": "evaluation",
     "evaluate_extractor": "evaluation",
-    "evaluate": "evaluation",
     "format_report": "evaluation",
     "Choose": "simulated",
     "CHOOSE_HELP": "simulated",

@@ -12,6 +12,8 @@ One YAML file serves every extractor: learned ones read ``examples``, the regex 
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import re
 from pathlib import Path
 from typing import Sequence
@@ -59,6 +61,21 @@ class IntentFile(BaseModel):
 
 
 def _read_intent_file(path: Path) -> tuple[IntentFile, RawConfig]:
+    # An extractor reads its file twice (intents, then out-of-scope prompts): the same bytes
+    # are parsed once.
+    try:
+        digest = hashlib.sha1(path.read_bytes()).hexdigest()
+    except OSError:
+        return _parse_intent_file(path)  # read_yaml says what is wrong
+    return _parse_intent_file_cached(path, digest)
+
+
+@functools.lru_cache(maxsize=16)
+def _parse_intent_file_cached(path: Path, digest: str) -> tuple[IntentFile, RawConfig]:
+    return _parse_intent_file(path)
+
+
+def _parse_intent_file(path: Path) -> tuple[IntentFile, RawConfig]:
     data, locations = read_yaml(path)
     raw = RawConfig(data if isinstance(data, dict) else {}, locations, [path])
     if not isinstance(data, dict) or "intents" not in data:

@@ -20,6 +20,8 @@ import numpy as np
 from pydantic import Field
 
 from chatmpc_core.api.errors import ComponentError
+from chatmpc_core.language import targets as standing
+from chatmpc_core.language.robust import Memory, RobustRule, robust_one
 from chatmpc_core.api.interfaces import (
     Marker,
     ParameterSpec,
@@ -31,6 +33,7 @@ from chatmpc_core.api.interfaces import (
 PerParameter = float | dict[str, float]
 
 FlipRule = Literal["last_nonzero", "previous"]
+LawName = Literal["paper", "robust"]
 
 
 class SignStepParams(Params):
@@ -42,6 +45,38 @@ class SignStepParams(Params):
         description="What a flip compares with: the last non-zero marker of that parameter "
         "(default; converges when prompts about different parameters interleave) or the "
         "previous marker literally, as written in the paper (s_i(τ)·s_i(τ-1) = -1).",
+    )
+    law: LawName = Field(
+        "paper",
+        description="'paper': the paper's sign-step law (default). 'robust': the same law that "
+        "takes back a misunderstood prompt (docs/theory.md, Theorems R1-R2).",
+    )
+    double_flip_decay: float = Field(
+        0.5, gt=0.0, lt=1.0,
+        description="robust law: the decay δ of a flip that follows a flip (the paper's γ else).",
+    )
+    eta_min: PerParameter | None = Field(
+        None, description="robust law: the smallest step (a factor for the multiplicative "
+        "updater); default none. Its bound needs eta_min no larger than the tolerance width.",
+    )
+    eta_max: PerParameter | None = Field(
+        None, description="robust law: the largest step a refuted prompt's step grows back to; "
+        "default eta0.",
+    )
+    standing_targets: bool = Field(
+        False,
+        description="Keep a prompt's numbers (\"at least 1.5 m from the vase\") as standing "
+        "requests: after each trial, move θ until the trial's output meets them.",
+    )
+    away: PerParameter | None = Field(
+        None, description="standing targets: the marker direction that keeps more distance (-1 "
+        "for cbf_mpc's decay rates); one value or per parameter. Default: read from the "
+        "prompt's marker.",
+    )
+    target_margin: float = Field(
+        0.05, ge=0.0, le=1.0,
+        description="standing targets: aim this fraction of the limit inside it (0.05: 1.575 m "
+        "for 'at least 1.5 m'), so that a slightly curved response still meets it.",
     )
 
 
@@ -129,11 +164,41 @@ class SignStepUpdater(ParameterUpdater):
         for name, g in self.gamma.items():
             if not 0.0 < g < 1.0:
                 raise ComponentError(f"gamma for {name!r} must be in (0, 1), got {g}", "gamma")
+        self.robust = self._robust_rules() if self.params.law == "robust" else None
+        self.away = self._away()
         return UpdaterState(
             theta={s.name: s.initial for s in specs},
             eta=dict(self.eta0),
             last_sign={s.name: 0 for s in specs},
         )
+
+    @property
+    def vector_law(self) -> SignStepLaw | None:
+        """The law the sweep's vectorised engine may run for this updater (None: run it one by
+        one): the class's law, except for the robust law, which keeps walls per user."""
+        return None if self.params.law == "robust" else type(self).law
+
+    def _robust_rules(self) -> dict[str, RobustRule]:
+        unit = 1.0 if self.law is not None and self.law.log else 0.0  # factors > 1, steps > 0
+        low = self._per_parameter("eta_min", self.params.eta_min) if self.params.eta_min is not None else {}
+        high = self._per_parameter("eta_max", self.params.eta_max) if self.params.eta_max is not None else dict(self.eta0)
+        for name in self.specs:
+            if name in low and not unit < low[name] <= self.eta0[name]:
+                raise ComponentError(f"eta_min for {name!r} must be in ({unit:g}, eta0 = "
+                                     f"{self.eta0[name]:g}], got {low[name]:g}", "eta_min")
+            if high[name] < self.eta0[name]:
+                raise ComponentError(f"eta_max for {name!r} must be at least eta0 = "
+                                     f"{self.eta0[name]:g}, got {high[name]:g}", "eta_max")
+        return {n: RobustRule(self.params.double_flip_decay, low.get(n), high[n]) for n in self.specs}
+
+    def _away(self) -> dict[str, int]:
+        if self.params.away is None:
+            return {}
+        away = self._per_parameter("away", self.params.away)
+        bad = {k: v for k, v in away.items() if v not in (-1.0, 1.0)}
+        if bad:
+            raise ComponentError(f"away must be -1 or +1, got {bad}", "away")
+        return {k: int(v) for k, v in away.items()}
 
     def _per_parameter(self, field: str, value: PerParameter) -> dict[str, float]:
         if not isinstance(value, Mapping):
@@ -156,12 +221,36 @@ class SignStepUpdater(ParameterUpdater):
             raise ValueError(f"marker names unknown parameter(s): {', '.join(unknown)}")
         theta, eta, last = dict(state.theta), dict(state.eta), dict(state.last_sign)
         law, previous = self.law, self.params.flip_rule == "previous"
+        robust = getattr(self, "robust", None)
+        walls = dict(state.memory.get("robust", {}))
         for name, spec in self.specs.items():
             s = int(marker.get(name, 0))
             if s not in (-1, 0, 1):
                 raise ValueError(f"marker for {name!r} must be -1, 0 or +1, got {s}")
-            theta[name], eta[name], last[name] = law.one(
-                theta[name], eta[name], last[name], s, self.gamma[name], spec, previous
-            )
-        return UpdaterState(theta=theta, eta=eta, last_sign=last)
+            if robust is None:
+                theta[name], eta[name], last[name] = law.one(
+                    theta[name], eta[name], last[name], s, self.gamma[name], spec, previous
+                )
+            else:
+                theta[name], eta[name], last[name], walls[name], _ = robust_one(
+                    law, theta[name], eta[name], last[name], walls.get(name, Memory()), s,
+                    self.gamma[name], robust[name], spec, previous,
+                )
+        memory = {**state.memory, "robust": walls} if robust is not None else dict(state.memory)
+        # A prompt about a parameter replaces its standing request.
+        targets = {k: v for k, v in state.targets.items() if not marker.get(k)}
+        return UpdaterState(theta=theta, eta=eta, last_sign=last, targets=targets, memory=memory)
 
+    def update_with_targets(self, state: UpdaterState, marker: Marker, targets) -> UpdaterState:
+        """With ``standing_targets``: keep the prompt's numbers as standing requests and move θ
+        towards them (chatmpc_core.language.targets); without: the marker alone."""
+        if not self.params.standing_targets:
+            return self.update(state, marker)
+        return standing.request(self, state, marker, targets)
+
+    def after_trial(self, state: UpdaterState, outcome) -> UpdaterState | None:
+        """With ``standing_targets``: remember the trial's (θ, z) and move θ towards the standing
+        requests that the trial did not meet (secant or bisection within the bounds)."""
+        if not self.params.standing_targets:
+            return None
+        return standing.after_trial(self, state, outcome)

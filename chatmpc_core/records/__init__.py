@@ -1,4 +1,5 @@
-"""A run's record: the writer, the loader, replay, comparison and figures."""
+"""A run's record: the writer, the loader, comparison, figures and video (``chatmpc replay`` runs in
+``chatmpc_core.runtime``)."""
 
 from chatmpc_core._lazy import lazy_exports
 
@@ -17,9 +18,6 @@ _EXPORTS = {
     "SafeFolder": "writer",
     "write_json_atomic": "writer",
     "RunRecord": "writer",
-    "ReplayPlan": "replay",
-    "prepare": "replay",
-    "ReplayRecord": "replay",
     "TRIAL_FIELDS": "compare",
     "UNDERSTANDING": "compare",
     "compare": "compare",

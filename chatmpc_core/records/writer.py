@@ -40,6 +40,8 @@ TRACKED_PACKAGES = (
     "pyyaml",
     "cvxpy",
     "clarabel",
+    "daqp",
+    "osqp",
     "scipy",
     "torch",
     "transformers",

@@ -1,8 +1,18 @@
-"""Running an experiment: the control loop, run control, trials, the session, the terminal chat."""
+"""Running an experiment: assembling it, the control loop, run control, trials, the session,
+replay and the terminal chat."""
 
 from chatmpc_core._lazy import lazy_exports
 
 _EXPORTS = {
+    "Experiment": "experiment",
+    "environment_of": "experiment",
+    "Builder": "experiment",
+    "build": "experiment",
+    "load_experiment": "experiment",
+    "evaluate": "scoring",
+    "ReplayPlan": "replay",
+    "prepare": "replay",
+    "ReplayRecord": "replay",
     "trial_line": "lines",
     "MAX_CONTROLLER_FAULTS": "runner",
     "SUMMARY_EVERY_S": "runner",

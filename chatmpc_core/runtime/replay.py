@@ -17,7 +17,7 @@ from pathlib import Path
 from chatmpc_core.config.loading import apply_overrides, load_raw, validate_top
 from chatmpc_core.api.capabilities import ReplayingUser
 from chatmpc_core.api.errors import ConfigError, Problem
-from chatmpc_core.config.experiment import Experiment, build
+from chatmpc_core.runtime.experiment import Experiment, build
 from chatmpc_core.records.writer import RunRecord
 from chatmpc_core.records.loader import Record, RecordError, load_record
 

@@ -28,7 +28,7 @@ from typing import Any, Callable
 import numpy as np
 
 from chatmpc_core.runtime.control import RunControl, RunListener, StepFrame
-from chatmpc_core.config.experiment import Experiment
+from chatmpc_core.runtime.experiment import Experiment
 from chatmpc_core.api.interfaces import Action, Observation
 from chatmpc_core.language.interpreter import Interpretation
 from chatmpc_core.records.writer import RECORD_FORMAT, Record

@@ -19,7 +19,7 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterator
 
-from chatmpc_core.config.experiment import Experiment
+from chatmpc_core.runtime.experiment import Experiment
 from chatmpc_core.records.writer import Record, RunRecord
 from chatmpc_core.runtime.runner import RunControl, Runner, RunListener
 

@@ -126,7 +126,7 @@ class SessionManager:
 
     def start(self, config: Path | None = None) -> Path:
         """Load ``config`` (default: the current one) and start its run, held before trial 1."""
-        from chatmpc_core.config.experiment import load_experiment
+        from chatmpc_core.runtime.experiment import load_experiment
         from chatmpc_core.runtime.control import RunControl
         from chatmpc_core.runtime.session import run_session
 

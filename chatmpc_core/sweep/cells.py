@@ -132,7 +132,7 @@ class Expander:
             raise ConfigError(loc.problem((kind, "type"), exc.args[0])) from None
 
     def experiment(self, cell: Block, loc: Locator):
-        from chatmpc_core.config.experiment import load_experiment
+        from chatmpc_core.runtime.experiment import load_experiment
 
         path = (self.path.parent / cell.experiment).resolve()
         key = (str(path), tuple(cell.set))

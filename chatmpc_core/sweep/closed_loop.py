@@ -40,7 +40,7 @@ class InterpretationsRecord:
 def base_experiment(path: Path, overrides: list[str], max_trials: int):
     """The experiment as a sweep runs it (``max_trials`` trials, θ carried from trial to trial),
     built once per worker process and combination."""
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     key = (str(path), tuple(overrides), max_trials)
     if key not in CACHE.experiments:
@@ -50,7 +50,7 @@ def base_experiment(path: Path, overrides: list[str], max_trials: int):
 
 
 def run_closed_loop(run: Run, base_dir: Path) -> LoopRow:
-    from chatmpc_core.config.experiment import Experiment
+    from chatmpc_core.runtime.experiment import Experiment
     from chatmpc_core.language.interpreter import Interpreter
     from chatmpc_core.runtime.session import run_session
 

@@ -6,7 +6,8 @@ import pytest
 
 from conftest import CONFIGS, ROOT, write
 from chatmpc_core.api.errors import ConfigError
-from chatmpc_core.language.evaluation import evaluate, format_report, read_dataset
+from chatmpc_core.language.evaluation import format_report, read_dataset
+from chatmpc_core.runtime.scoring import evaluate
 
 DATA = ROOT / "tests" / "data"
 NAVIGATION = CONFIGS / "navigation_env_a_regex.yaml"

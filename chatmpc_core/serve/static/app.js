@@ -210,8 +210,11 @@
   function draw() {
     requestAnimationFrame(draw);
     if (!S.dirty || !S.scene) return; S.dirty = false;
-    const c = $("scene"), g = c.getContext("2d"), W = c.width, H = c.height, sc = S.scene;
-    const b = S.bounds = worldBounds();
+    const c = $("scene"), sc = S.scene, b = S.bounds = worldBounds();
+    // a wide, flat world (a highway) gets a flatter canvas; square and tall ones keep 720 × 600
+    const want = Math.round(Math.min(600, Math.max(260, c.width * (b.y1 - b.y0) / (b.x1 - b.x0))));
+    if (c.height !== want) c.height = want;
+    const g = c.getContext("2d"), W = c.width, H = c.height;
     const s = Math.min(W / (b.x1 - b.x0), H / (b.y1 - b.y0)), ox = (W - s * (b.x1 - b.x0)) / 2, oy = (H - s * (b.y1 - b.y0)) / 2;
     const P = (x, y) => [ox + (x - b.x0) * s, sc.invert_y ? oy + (y - b.y0) * s : H - oy - (y - b.y0) * s];
     g.clearRect(0, 0, W, H);

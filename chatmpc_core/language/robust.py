@@ -1,0 +1,110 @@
+"""The robust sign-step law: the paper's law that takes back a misunderstood prompt.
+
+With the paper's law one prompt read with the wrong sign flips the marker twice (the wrong prompt
+and the next right one), so the step shrinks by γ² for good, and a person far from what they want
+then needs many more prompts: docs/theory.md measures 57 % of noisy users converging. The robust
+law keeps, per parameter, where each sign was said and the law's state before it (a **wall**):
+where a user said "lower" θ lies above what they want, where they said "raise" below it. A
+noiseless user never contradicts a wall, so in its noiseless runs the law moves exactly like the
+paper's law, but for one rule:
+
+* a flip right after a flip (the "double flip" a wrong prompt causes) decays by
+  ``double_flip_decay`` δ = ½ instead of γ, so the way back to where the wrong prompt was said takes
+  two steps of the decayed size;
+* a sign said at or beyond a wall of the other sign **refutes** that wall's prompt: θ goes back to
+  where it was said and the law replays the new sign from the state it had there (same step, same
+  last sign) — the misunderstanding is undone;
+* with no wall ahead (no opposite sign stands unrefuted), consecutive same-sign prompts grow the
+  step back by 1/γ, up to ``eta_max`` (default η0); ``eta_min`` (default none) floors the decays.
+
+docs/theory.md states its bounds (Theorems R1 and R2) and measures it. The walls are kept in the
+updater's state (``UpdaterState.memory``), so undo and reset restore them with θ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from chatmpc_core.api.interfaces import ParameterSpec
+
+DEPTH = 16
+"""Walls kept per direction (the nearest ones); only the nearest is ever refuted first."""
+TOLERANCE = 1e-9
+"""Relative slack of the refutation test, so that the two half steps back land on the wall
+despite rounding; a noiseless user's walls are 2ε apart from where it speaks."""
+
+
+@dataclass(frozen=True)
+class Wall:
+    """Where a sign was said (in the law's coordinate) and the law's state before that prompt."""
+
+    y: float
+    eta: float
+    last: int
+    flip: bool
+
+
+@dataclass(frozen=True)
+class Memory:
+    """One parameter's walls: ``up`` where −1 was said (they bound moves up, nearest last),
+    ``down`` where +1 was said; ``flip``: the last prompt about it was a flip."""
+
+    flip: bool = False
+    up: tuple[Wall, ...] = ()
+    down: tuple[Wall, ...] = ()
+
+    def ahead(self, s: int) -> tuple[Wall, ...]:
+        return self.up if s > 0 else self.down
+
+    def as_dict(self) -> dict:
+        return {"flip": self.flip, "up": [w.y for w in self.up], "down": [w.y for w in self.down]}
+
+
+@dataclass(frozen=True)
+class RobustRule:
+    """The robust law's own parameters for one θ_i (η's in the updater's units: steps for the
+    additive updater, factors for the multiplicative one)."""
+
+    delta: float = 0.5
+    eta_min: float | None = None
+    eta_max: float | None = None
+
+
+def robust_one(law, theta: float, eta: float, last: int, memory: Memory, s: int, gamma: float,
+               rule: RobustRule, spec: ParameterSpec, previous: bool):
+    """One parameter's (θ, η, last sign, memory, what happened) after marker ``s``; ``law`` is the
+    coordinate's :class:`~chatmpc_core.language.updating.SignStepLaw`. ``what`` is None, "flip",
+    "double_flip", "undone" (a wall refuted) or "grown"."""
+    if s == 0:
+        return theta, eta, (0 if previous else last), memory, None
+    said = law.forward(theta)
+    ahead = memory.ahead(s)
+    slack = TOLERANCE * (abs(said) + abs(law.step_size(eta)))
+    refuted = None
+    while ahead and s * (said - ahead[-1].y) >= -slack:
+        refuted, ahead = ahead[-1], ahead[:-1]
+    before = Wall(said, eta, last, memory.flip)
+    flip, what, y = False, None, said
+    if refuted is not None:
+        # The prompt said there was wrong, or this one is: trust the newer one, go back to where
+        # the refuted prompt was said and replay this sign from the state the law had there.
+        y, before = refuted.y, refuted
+        replay = refuted.eta
+        if s * refuted.last == -1:
+            replay, flip = law.decayed(refuted.eta, rule.delta if refuted.flip else gamma), True
+        eta, what = max(eta, replay), "undone"
+    elif s * last == -1:
+        eta, flip = law.decayed(eta, rule.delta if memory.flip else gamma), True
+        what = "double_flip" if memory.flip else "flip"
+    elif s == last and not ahead and rule.eta_max is not None and eta < rule.eta_max:
+        eta, what = min(law.decayed(eta, 1.0 / gamma), rule.eta_max), "grown"
+    if rule.eta_min is not None and eta < rule.eta_min:
+        eta = rule.eta_min
+    if rule.eta_max is not None and eta > rule.eta_max:
+        eta = rule.eta_max
+    theta = spec.clamp(law.inverse(y + s * law.step_size(eta)))
+    behind = memory.ahead(-s)
+    if not behind or s * (before.y - behind[-1].y) > 0:
+        behind = (*behind[-(DEPTH - 1):], before)
+    up, down = (ahead, behind) if s > 0 else (behind, ahead)
+    return theta, eta, s, Memory(flip, up, down), what
