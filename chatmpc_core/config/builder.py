@@ -153,8 +153,12 @@ class ComponentBuilder:
 
 
 def _name_of(registry: Registry, kind: str, component: Any) -> str:
-    for e in registry.all():
-        if e.kind == kind and type(component) is e.cls:
+    entries = [e for e in registry.all() if e.kind == kind]
+    for e in entries:
+        if type(component) is e.cls:
+            return e.name
+    for e in entries:  # a class that picks a subclass of itself for what it is built with
+        if isinstance(component, e.cls):
             return e.name
     return type(component).__name__
 

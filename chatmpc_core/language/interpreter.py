@@ -30,6 +30,7 @@ from chatmpc_core.api.interfaces import (
     ParameterUpdater,
     UpdaterState,
 )
+from chatmpc_core.language import targets as standing
 from chatmpc_core.language.intents import pick_option
 
 _UNDO = re.compile(r"^\s*(please\s+)?(undo|undo that|undo the last( change)?|go back|revert)\W*$", re.I)
@@ -64,6 +65,7 @@ class Interpretation:
     """The question's options: {label, marker} each."""
     answered_question: str | None = None
     """The earlier question this prompt answered, when it did."""
+    targets: dict = field(default_factory=dict)  # standing requests after it (language.targets)
 
     @property
     def changed(self) -> bool:
@@ -85,6 +87,7 @@ class Interpretation:
             "question": self.question,
             "options": [dict(o) for o in self.options],
             "answered_question": self.answered_question,
+            "targets": self.targets,
         }
 
 
@@ -189,7 +192,8 @@ class Interpreter:
             return self._failed(prompt, before, start, None, confidence=_finite(intent.confidence))
         marker = {k: int(v) for k, v in intent.marker.items() if v}
         head = intent.description or (intent.name or "Understood")
-        return self._apply(prompt, before, start, marker, head, intent.name, _finite(intent.confidence))
+        return self._apply(prompt, before, start, marker, head, intent.name, _finite(intent.confidence),
+                           targets=dict(getattr(intent, "targets", None) or {}))
 
     def _answer(self, asked: Clarification, prompt: str, intent: Intent) -> Option | None:
         """The option ``prompt`` picks: a sentence the extractor reads as one option's marker, or
@@ -201,25 +205,26 @@ class Interpreter:
 
     def _apply(
         self, prompt, before, start, marker: dict[str, int], head: str, name, confidence: float,
-        answered: str | None = None,
+        answered: str | None = None, targets: dict | None = None,
     ) -> Interpretation:
-        error = None
-        if marker:
+        error, previous = None, self.state
+        if marker or targets:
             try:
-                self.history.append(self._checked_update(marker))
+                self.history.append(self._checked_update(marker, targets))
             except _Refused as exc:
                 error = str(exc)
         after = self.theta
+        said = standing.prompt_reply(previous, self.state, targets or {}) if not error else None
         if error:
             reply = f"Sorry, I could not apply that ({error}); nothing changed."
-        elif before == after:
+        elif before == after and not said:
             limits = ", ".join(
                 f"θ_{k} is at its {'upper' if marker[k] > 0 else 'lower'} bound {_fmt(after[k])}"
                 for k in marker
-            )
+            ) or "this updater keeps no standing requests"
             reply = f"{head}: {limits}; nothing changed."
         else:
-            reply = f"{head}: {self._changes(before, after)}"
+            reply = f"{head}: {self._changes(before, after)}" + (f"; {said}." if said else "")
         return Interpretation(
             prompt=prompt,
             intent=name if not error else None,
@@ -232,6 +237,7 @@ class Interpreter:
             latency_ms=(time.perf_counter() - start) * 1e3,
             error=error,
             answered_question=answered,
+            targets=standing.targets_dict(self.state),
         )
 
     def _failed(
@@ -283,6 +289,8 @@ class Interpreter:
             raise _Refused(f"the extractor returned {type(intent).__name__}, not an Intent")
         if intent.understood:
             self._check_marker(intent.marker, "the extractor's marker")
+        if why := standing.target_problem(getattr(intent, "targets", None) or {}, self._bounds):
+            raise _Refused(why)
         if intent.clarification is not None:
             options = intent.clarification.options
             if len(options) < 2 or not isinstance(intent.clarification.question, str):
@@ -303,9 +311,10 @@ class Interpreter:
         if bad:
             raise _Refused(f"{what} has values other than -1, 0, +1: {bad}")
 
-    def _checked_update(self, marker: dict[str, int]) -> UpdaterState:
-        try:
-            state = self.updater.update(self.state, marker)
+    def _checked_update(self, marker: dict[str, int], targets: dict | None = None, state=None) -> UpdaterState:
+        try:  # ``state``: one the updater gave otherwise (after a trial), to be checked alone
+            state = state if state is not None else (self.updater.update_with_targets(
+                self.state, marker, targets) if targets else self.updater.update(self.state, marker))
         except Exception as exc:
             raise _Refused(f"the updater failed: {type(exc).__name__}: {exc}") from None
         theta = getattr(state, "theta", None)
@@ -324,9 +333,14 @@ class Interpreter:
                 )
         return state
 
+    def after_trial(self, outcome: dict) -> Interpretation | None:
+        """The updater's answer to a trial's outcome (standing requests), or None."""
+        return standing.interpreter_after_trial(self, outcome)
+
     # --- answers -------------------------------------------------------------------------------
 
     def _command(self, prompt: str, command: str, before: dict, start: float) -> Interpretation:
+        state_before = self.state
         if command == "undo" and len(self.history) > 1:
             self.history.pop()
             reply = "Undid the last change: " + self._changes(before, self.theta)
@@ -337,6 +351,7 @@ class Interpreter:
             reply = "Back to the initial settings: " + self._changes(before, self.theta)
         else:
             reply = "Already at the initial settings; nothing changed."
+        reply += standing.aside(state_before, self.state)
         return Interpretation(
             prompt=prompt,
             intent=None,
@@ -348,6 +363,7 @@ class Interpreter:
             reply=reply,
             command=command,
             latency_ms=(time.perf_counter() - start) * 1e3,
+            targets=standing.targets_dict(self.state),
         )
 
     def _changes(self, before: dict, after: dict) -> str:

@@ -20,6 +20,7 @@ A distance from an object is its clearance: the distance to its edge (``min_clea
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass, replace
 from typing import Mapping, Sequence
@@ -55,6 +56,8 @@ _ABOUT = ("about", "around", "roughly", "approximately", "approx", "circa", "nea
 _EXACT = ("exactly", "precisely")
 _APPROACH = {"come", "get", "go", "pass", "approach", "brush", "move", "drive", "cut", "run"}
 _RELATIVE = {"more", "further", "farther", "extra", "closer", "nearer", "less", "additional"}
+_REQUEST = {"keep", "stay", "give", "leave", "maintain", "hold", "remain", "pass", "come", "get", "go",
+            "approach", "allow", "want", "need", "please", "distance", "clearance", "room", "space"}
 _NEGATION = re.compile(r"\b(?:don'?t|do not|doesn'?t|no need|needn'?t|not necessary|never mind|stop)\b", re.I)
 ABOUT_TOLERANCE = 0.10
 EXACT_TOLERANCE = 0.05
@@ -69,6 +72,9 @@ class Quantity:
     start: int
     end: int
     text: str
+    explicit: bool = True
+    """Said as a request: a relation ("at least", "within", a range) or a verb that asks
+    ("keep", "stay", "pass"), and not in a question; "almost one metre tall" is not."""
 
 
 @dataclass
@@ -204,14 +210,27 @@ def _ends_with(words: Sequence[str], phrases: Sequence[str]) -> bool:
     return any(tuple(words[-len(p.split()):]) == tuple(p.split()) for p in phrases if len(words) >= len(p.split()))
 
 
+def _relation(before: Sequence[str]) -> str | None:
+    """The longest relation phrase the words before a number end with ("no more than" is an
+    upper limit, not "more than")."""
+    best, kind = 0, None
+    for name, phrases in (("lower", _LOWER), ("upper", _UPPER), ("about", _ABOUT), ("exact", _EXACT)):
+        for p in phrases:
+            n = len(p.split())
+            if n > best and _ends_with(before, (p,)):
+                best, kind = n, name
+    return kind
+
+
 def _limits(value: float, before: list[str], after: str) -> tuple[float | None, float | None]:
-    if _ends_with(before, _LOWER) or after == "away":
+    kind = _relation(before)
+    if kind == "lower" or kind is None and after == "away":
         return value, None
-    if _ends_with(before, _UPPER):
+    if kind == "upper":
         return None, value
-    if _ends_with(before, _ABOUT):
+    if kind == "about":
         return value * (1 - ABOUT_TOLERANCE), value * (1 + ABOUT_TOLERANCE)
-    if _ends_with(before, _EXACT):
+    if kind == "exact":
         return value * (1 - EXACT_TOLERANCE), value * (1 + EXACT_TOLERANCE)
     if _APPROACH & set(before[-4:]) or (before[-1:] == ["to"] and _APPROACH & set(before[-5:])):
         return None, value
@@ -269,7 +288,11 @@ def distances(text: str) -> list[Quantity]:
         if not relative and not negated:
             start, stop = toks[span_start].start, toks[end - 1].end
             lower, upper = (None if v is None else round(v, 9) for v in (lower, upper))
-            out.append(Quantity(lower, upper, start, stop, text[start:stop]))
+            words = set(re.findall(r"[a-z]+", clause.lower()))
+            asked = any(a <= start <= b and text[b:b + 1] == "?" for a, b in _sentences(text))
+            explicit = not asked and (lower is not None and upper is not None or nxt == "away"
+                                      or _ends_with(before, _LOWER + _UPPER) or bool(words & _REQUEST))
+            out.append(Quantity(lower, upper, start, stop, text[start:stop], explicit))
         i = end
     return out
 
@@ -290,13 +313,16 @@ def _sentences(text: str) -> list[tuple[int, int]]:
     return spans
 
 
-def targets(text: str, names: Sequence[str]) -> dict[str, Target]:
+def targets(text: str, names: Sequence[str], explicit: bool = False) -> dict[str, Target]:
     """The distance requests of ``text`` by parameter: each goes to the parameter whose name the
     sentence mentions nearest after it ("1.5 m from the vase"), else nearest before it; two
-    about one parameter combine ("at least 1 m and at most 2 m from the vase")."""
+    about one parameter combine ("at least 1 m and at most 2 m from the vase"). ``explicit``:
+    only those said as requests (:attr:`Quantity.explicit`)."""
     found: dict[str, Target] = {}
     words = {n: re.compile(rf"\b{re.escape(n)}(?:e?s|'s)?\b", re.I) for n in names}
     for q in distances(text):
+        if explicit and not q.explicit:
+            continue
         lo, hi = next(((a, b) for a, b in _sentences(text) if a <= q.start <= b), (0, len(text)))
         after = {n: m.start() for n, w in words.items() if (m := w.search(text, q.end, hi))}
         before = {n: ms[-1].end() for n, w in words.items() if (ms := list(w.finditer(text, lo, q.start)))}
@@ -318,19 +344,38 @@ def targets(text: str, names: Sequence[str]) -> dict[str, Target]:
 def attach_targets(intent: Intent, names: Sequence[str], aliases: Mapping[str, str] | None = None) -> Intent:
     """``intent`` with the targets of its prompt (those the extractor gave itself stay). A prompt
     the extractor did not understand but that names a distance and an object ("keep 1.5 m
-    between you and the vase") becomes understood as a standing request with a zero marker;
-    a question stays a question. ``aliases``: other words for a parameter's object."""
-    if intent.clarification is not None:
-        return intent
+    between you and the vase") becomes understood as a standing request with a zero marker, and
+    so does a question about the direction of the parameters the numbers are about (a limit
+    says which way); any other question stays. Only distances said as requests count ("Half a
+    foot from the vase? No." and "you left two metres from the vase" give none). ``aliases``:
+    other words for an object."""
     words = list(names) + list(aliases or {})
-    found = targets(intent.prompt, words)
+    found = targets(intent.prompt, words, explicit=True)
     if aliases:
         found = {aliases.get(k, k): v for k, v in found.items()}
     found = {k: v for k, v in found.items() if k in names and k not in intent.targets}
     if not found:
         return intent
     merged = {**found, **intent.targets}
-    if intent.understood:
+    asked = intent.clarification
+    if asked is not None and not all({k for k, v in o.marker.items() if v} <= set(merged) for o in asked.options):
+        return intent
+    if intent.understood and asked is None:
         return replace(intent, targets=merged)
     return Intent(prompt=intent.prompt, name="standing_request", marker={}, confidence=1.0,
                   understood=True, description="Standing request", targets=merged)
+
+
+def reads_targets(cls):
+    """Class decorator for an extractor: the intents its ``extract`` returns carry the prompt's
+    targets for the controller's parameters (:func:`attach_targets`)."""
+    extract = cls.extract
+
+    @functools.wraps(extract)
+    def with_targets(self, prompt: str) -> Intent:
+        intent = extract(self, prompt)
+        names = [p.name for p in getattr(self.context, "parameters", ()) or ()]
+        return attach_targets(intent, names) if isinstance(intent, Intent) and names else intent
+
+    cls.extract = with_targets
+    return cls

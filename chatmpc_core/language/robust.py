@@ -11,9 +11,13 @@ paper's law, but for one rule:
 * a flip right after a flip (the "double flip" a wrong prompt causes) decays by
   ``double_flip_decay`` δ = ½ instead of γ, so the way back to where the wrong prompt was said takes
   two steps of the decayed size;
-* a sign said at or beyond a wall of the other sign **refutes** that wall's prompt: θ goes back to
-  where it was said and the law replays the new sign from the state it had there (same step, same
-  last sign) — the misunderstanding is undone;
+* a sign said at or beyond a wall of the other sign, going on the way the last one went (it has
+  travelled into the wall), **refutes** that wall's prompt: θ goes back to where it was said and
+  the law replays the new sign from the state it had there (same step, same last sign) — the
+  misunderstanding is undone;
+* a reversal that contradicts a wall is **held**: θ stays until the next prompt about the
+  parameter says the same again (then it refutes the wall) or goes on as before (then the held
+  prompt is forgotten) — the interpreter asks the person to confirm it;
 * with no wall ahead (no opposite sign stands unrefuted), consecutive same-sign prompts grow the
   step back by 1/γ, up to ``eta_max`` (default η0); ``eta_min`` (default none) floors the decays.
 
@@ -52,6 +56,8 @@ class Memory:
     flip: bool = False
     up: tuple[Wall, ...] = ()
     down: tuple[Wall, ...] = ()
+    held: int = 0
+    """A reversal that contradicted a wall, held until the next prompt (0: none)."""
 
     def ahead(self, s: int) -> tuple[Wall, ...]:
         return self.up if s > 0 else self.down
@@ -74,7 +80,7 @@ def robust_one(law, theta: float, eta: float, last: int, memory: Memory, s: int,
                rule: RobustRule, spec: ParameterSpec, previous: bool):
     """One parameter's (θ, η, last sign, memory, what happened) after marker ``s``; ``law`` is the
     coordinate's :class:`~chatmpc_core.language.updating.SignStepLaw`. ``what`` is None, "flip",
-    "double_flip", "undone" (a wall refuted) or "grown"."""
+    "double_flip", "undone" (a wall refuted), "held" (a reversal against a wall) or "grown"."""
     if s == 0:
         return theta, eta, (0 if previous else last), memory, None
     said = law.forward(theta)
@@ -83,6 +89,8 @@ def robust_one(law, theta: float, eta: float, last: int, memory: Memory, s: int,
     refuted = None
     while ahead and s * (said - ahead[-1].y) >= -slack:
         refuted, ahead = ahead[-1], ahead[:-1]
+    if refuted is not None and s == -last and memory.held != s:
+        return theta, eta, last, Memory(memory.flip, memory.up, memory.down, s), "held"
     before = Wall(said, eta, last, memory.flip)
     flip, what, y = False, None, said
     if refuted is not None:

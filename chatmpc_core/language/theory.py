@@ -13,6 +13,11 @@ Theorem 2 (tolerance user): per component, at most D_i prompts approach θ*_i an
 most C_i prompts follow, m_i being the first phase whose step γ^{m} η0 fits the acceptance
 interval: τ_i ≤ D_i + m_i C_i. Markers that move every component at once need max_i τ_i prompts;
 one-hot markers need Σ_i τ_i.
+
+The robust law (chatmpc_core.language.robust), Theorem R1: τ_i ≤ D'_i + m_i C_i + K_i, where the
+approach D'_i grows its steps by 1/γ up to η_max (D'_i = D_i for η_max = η0), m_i counts decays
+from the approach's last step L0_i and K_i = ⌈log_{1/δ}(1/γ_i)⌉ - 1 (0 for γ_i ≥ δ = ½) pays
+for double flips decaying by δ instead of γ.
 """
 
 from __future__ import annotations
@@ -125,3 +130,38 @@ def check_envelope(errors, error0, eta0, gamma, resolution) -> dict[str, np.ndar
         "exceeded_paper": (checked & (norm > env_paper * (1 + 1e-9))).any(axis=1),
         "exceeded_corrected": (checked & (norm > env_corr * (1 + 1e-9))).any(axis=1),
     }
+
+
+def double_flip_extra(gamma, delta) -> np.ndarray:
+    """K = max(0, ⌈log_{1/δ}(1/γ)⌉ - 1): prompts double flips cost the robust law's bound."""
+    gamma, delta = _f(gamma), _f(delta)
+    ratio = np.log(gamma) / np.log(delta)
+    return np.maximum(np.ceil(ratio * (1 - _FIT_SLACK)) - 1, 0.0)
+
+
+def robust_approach(error0, eta0, gamma, eta_max) -> tuple[np.ndarray, np.ndarray]:
+    """(D', L0): prompts before the robust law's first flip, its steps growing by 1/γ from η0 up
+    to η_max, and the last of those steps (D' = D and L0 = η0 when η_max = η0)."""
+    e0, eta0, gamma = np.abs(_f(error0)), _f(eta0), _f(gamma)
+    eta_max = np.maximum(_f(eta_max), eta0)
+    r = 1.0 / gamma
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k_cap = np.where(eta_max > eta0, np.ceil(np.log(eta_max / eta0) / np.log(r) - _FIT_SLACK), 0.0)
+        grown = eta0 * (r**k_cap - 1) / (r - 1)  # covered by the steps before the cap
+        j = np.ceil(np.log1p(e0 * (r - 1) / eta0) / np.log(r))
+    in_growth = (k_cap > 0) & (grown >= e0)
+    d = np.where(in_growth, np.maximum(j, 1.0), k_cap + np.ceil(np.maximum(e0 - grown, 0.0) / eta_max))
+    last = np.where(in_growth, eta0 * r ** (np.maximum(j, 1.0) - 1), np.where(k_cap > 0, eta_max, eta0))
+    return np.where(e0 > 0, d, 0.0), last
+
+
+def robust_component_bound(error0, eta0, width, gamma, delta=0.5, eta_max=None) -> np.ndarray:
+    """Theorem R1 per component: τ_i ≤ D'_i + m_i C_i + K_i."""
+    d, last = robust_approach(error0, eta0, gamma, eta0 if eta_max is None else eta_max)
+    return d + flips_to_fit(last, width, gamma) * flip_interval(gamma) + double_flip_extra(gamma, delta)
+
+
+def robust_bound(error0, eta0, width, gamma, one_hot: bool, delta=0.5, eta_max=None) -> np.ndarray:
+    """Theorem R1: Σ_i τ_i for one-hot markers, else max_i."""
+    per = robust_component_bound(error0, eta0, width, gamma, delta, eta_max)
+    return per.sum(axis=-1) if one_hot else per.max(axis=-1)

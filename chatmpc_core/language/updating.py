@@ -52,8 +52,9 @@ class SignStepParams(Params):
         "takes back a misunderstood prompt (docs/theory.md, Theorems R1-R2).",
     )
     double_flip_decay: float = Field(
-        0.5, gt=0.0, lt=1.0,
-        description="robust law: the decay δ of a flip that follows a flip (the paper's γ else).",
+        0.5, ge=0.5, lt=1.0,
+        description="robust law: the decay δ ∈ [½, 1) of a flip that follows a flip (the "
+        "paper's γ else); its bound holds for δ ≤ γ^(1/⌈1/γ⌉), always for the default ½.",
     )
     eta_min: PerParameter | None = Field(
         None, description="robust law: the smallest step (a factor for the multiplicative "

@@ -2,7 +2,8 @@
 
 A plant that renders (``Plant.render``) is asked for a frame only when a frame is wanted: by a
 listener whose ``frames_hz`` is above zero (at most that often, in wall time: the live console
-asks for 5 a second) and by the record when ``output.video`` is on (every few steps, see
+asks for 5 a second; a slow renderer's frames are spaced so that they take at most a fifth of
+the wall time: after a frame that took 150 ms the next live one waits 600 ms) and by the record when ``output.video`` is on (every few steps, see
 :mod:`chatmpc_core.records.video`); when both are due at one step they share the frame. Frames
 are asked for on the control thread, since simulators are rarely thread-safe. A plant that
 answers None is not asked again in that trial; one that raises, or answers something that is not
@@ -33,6 +34,7 @@ class FrameTap:
         self.video: TrialVideo | None = None
         self._silent = False
         self._last = -float("inf")
+        self._cost = 0.0  # wall seconds the last frame took
 
     def start(self) -> None:
         """A trial starts (the plant was just reset)."""
@@ -49,11 +51,12 @@ class FrameTap:
         if self.broken or self._silent or (self.period is None and self.video is None):
             return None
         now = time.perf_counter()
-        live = self.period is not None and now - self._last >= self.period
+        live = self.period is not None and now - self._last >= max(self.period, 4 * self._cost)
         film = self.video is not None and self.video.due(step)
         if not (live or film):
             return None
         frame = self._render()
+        self._cost = time.perf_counter() - now
         if frame is None:
             return None
         if film:

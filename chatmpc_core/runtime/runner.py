@@ -37,10 +37,8 @@ from chatmpc_core.runtime.frames import FrameTap
 from chatmpc_core.runtime.trials import _describe, _finite, _plan_points
 from chatmpc_core.runtime.trials import ObstacleField, TrajectorySchema, TrialStats, obstacle_dicts
 
-__all__ = [
-    "InterpreterWorker", "MAX_CONTROLLER_FAULTS", "RunControl", "RunListener", "Runner",
-    "StepFrame", "TrialStats",
-]
+__all__ = ["InterpreterWorker", "MAX_CONTROLLER_FAULTS", "RunControl", "RunListener", "Runner",
+           "StepFrame", "TrialStats"]
 
 MAX_CONTROLLER_FAULTS = 3
 """Consecutive controller faults (raise, non-finite or wrong-shaped u) that end a trial."""
@@ -317,6 +315,8 @@ class Runner:
         self._event("trial_end", **{k: v for k, v in stats.items() if k != "prompts"})
         self._write_summary(complete=False)
         self._notify(self.listener.on_trial_end, stats)
+        if (moved := self.exp.interpreter.after_trial(stats)) is not None:  # standing requests
+            self._interpreted(moved, trial, None, kind="standing_targets")
         return t.ended_by
 
     def _frame(self, t: _Trial, k: int, u: np.ndarray | None, action: Action | None) -> None:
@@ -338,12 +338,12 @@ class Runner:
 
     # --- interpretations, events, summary --------------------------------------------------------
 
-    def _interpreted(self, result, trial: int, step: int | None, x: np.ndarray | None = None) -> dict:
+    def _interpreted(self, result, trial: int, step: int | None, x: np.ndarray | None = None, kind="interpretation") -> dict:
         """Record an interpretation (a worker fault becomes 'not understood'); apply its θ to the
         controller when ``x`` (a trial is running) is given; return θ."""
         if isinstance(result, WorkerFault):
             result = self._not_understood(result)
-        self._event("interpretation", trial=trial, step=step, **result.as_dict())
+        self._event(kind, trial=trial, step=step, **result.as_dict())
         if result.changed:
             self.theta_history.append(dict(result.theta_after))
         if x is not None:

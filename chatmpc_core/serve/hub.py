@@ -53,6 +53,8 @@ class Hub(RunListener):
         self.scene: dict = {}
         self.chat: collections.deque = collections.deque(maxlen=CHAT_LIMIT)
         self.theta_history: list[dict] = []
+        self.targets: dict = {}
+        """The standing requests now, by parameter (shown beside θ)."""
         self.trials: list[dict] = []
         self.trails: list[dict] = []
         self.outbox: collections.deque = collections.deque(maxlen=1000)
@@ -80,6 +82,7 @@ class Hub(RunListener):
             self.trials = []
             self.trails = []
             self.theta_history = [{"theta": dict(theta), "prompt": None, "trial": None}]
+            self.targets = {}
             self.outbox.clear()
             self.outbox.append({"type": "reload"})
             self.frame = None
@@ -175,6 +178,9 @@ class Hub(RunListener):
                     {"theta": jsonable(data.get("theta_after")), "prompt": data.get("prompt"), "trial": trial}
                 )
                 self.outbox.append({"type": "theta", "history": list(self.theta_history)})
+            if "targets" in data and jsonable(data["targets"]) != self.targets:
+                self.targets = jsonable(data["targets"]) or {}
+                self.outbox.append({"type": "targets", "targets": dict(self.targets)})
         self._nudge()
 
     def _nudge(self) -> None:
@@ -215,6 +221,7 @@ class Hub(RunListener):
                 "status": status,
                 "chat": list(self.chat),
                 "theta_history": list(self.theta_history),
+                "targets": dict(self.targets),
                 "trials": list(self.trials),
                 "trails": [{"trial": t["trial"], "points": list(t["points"])} for t in self.trails],
                 "frame": self._frame_dict(),

@@ -115,8 +115,8 @@ class Expander:
             per = {name: (dict(zip(names, rows[draw])) if rows is not None else {})
                    for name, rows in as_lists.items()}
             if draw == 0:
-                user = self.validate_components(cell, specs, user_entry, user_block, updater_entry, updater_block, per, loc)
-                engine = self.engine(cell, user, user_entry, updater_entry, extractor, loc)
+                user, updater = self.validate_components(cell, specs, user_entry, user_block, updater_entry, updater_block, per, loc)
+                engine = self.engine(cell, user, user_entry, updater, extractor, loc)
             identity = b"|".join((str(self.header.seed).encode(), head.encode(), str(draw).encode(), numbers[draw].tobytes()))
             seed = int.from_bytes(hashlib.sha256(b"seed|" + identity).digest()[:8], "big") >> 1
             key = hashlib.sha256(b"run|" + identity).hexdigest()[:20]
@@ -235,19 +235,20 @@ class Expander:
             updater.initial(specs)
         except ComponentError as exc:
             raise ConfigError(loc.problem(("updater", *(exc.field.split(".") if exc.field else ())), str(exc))) from None
-        return user
+        return user, updater
 
-    def engine(self, cell: Block, user, user_entry, updater_entry, extractor, loc: Locator) -> str:
+    def engine(self, cell: Block, user, user_entry, updater, extractor, loc: Locator) -> str:
         if cell.kind == "closed_loop":
             return "closed_loop"
         if extractor == "perfect" and not isinstance(user, ExplainingUser):
             raise ConfigError(loc.problem(("extractor",), (
                 f"a perfect extractor needs the marker the user means; user {cell.user.type!r} "
                 "does not say it: give an extractor block")))
-        fast = extractor == "perfect" and vectorisable(user, updater_entry.cls)
+        fast = extractor == "perfect" and vectorisable(user, updater)
         if cell.engine == "vectorised" and not fast:
             raise ConfigError(loc.problem(
                 ("engine",), "the vectorised engine needs extractor: perfect, a θ user that "
                 "declares a batch rule (the bundled gradient oracle and tolerance users do) and an "
-                "updater that declares a sign-step law (the bundled additive and multiplicative)"))
+                "updater that declares a sign-step law (the bundled additive and multiplicative with "
+                "law: paper; the robust law runs one by one)"))
         return "vectorised" if fast and cell.engine != "plugins" else "plugins"

@@ -60,14 +60,17 @@ def construct(entry, block: dict, context: Context, loc: Locator | None, path: t
     return CACHE.builder.construct(entry, validated, context, loc, path)
 
 
-def vectorisable(user: User, updater_cls: type) -> bool:
+def vectorisable(user: User, updater) -> bool:
     """Whether the vectorised engine reproduces this user and updater exactly: the user declares
-    a batch rule for its parameters, the updater a sign-step law."""
+    a batch rule for its parameters, the updater (a class, or a built one: its options count) a
+    sign-step law it applies to every user alike (not the robust law, which keeps walls)."""
+    cls = updater if isinstance(updater, type) else type(updater)
+    law = cls.law if updater is cls else getattr(updater, "vector_law", cls.law)
     return (
         isinstance(user, VectorisableUser)
         and user.batch_rule(user.params) is not None
-        and isinstance(updater_cls, type) and issubclass(updater_cls, SignStepUpdater)
-        and updater_cls.law is not None
+        and issubclass(cls, SignStepUpdater)
+        and law is not None
     )
 
 

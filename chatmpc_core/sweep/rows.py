@@ -44,11 +44,24 @@ def theorem2_bounds(runs: list[Run], names, law, choose) -> dict[str, np.ndarray
     # Multiplicatively the interval is [log(θ*-ε), log(θ*+ε)], unbounded below if θ* ≤ ε.
     low = np.where(star - eps > 0, fwd(np.where(star - eps > 0, star - eps, 1.0)), -np.inf)
     width = fwd(star + eps) - low if log else 2 * eps
+    block = runs[0].inputs.updater
+    if block.get("law") == "robust":  # Theorem R1 (docs/theory.md); a task's runs share a cell
+        cap = block.get("eta_max")
+        cap = eta0 if cap is None else arrays(runs, "eta0", names) * 0 + _per(cap, names)
+        corrected = theory.robust_bound(fwd(theta0) - fwd(star), step0, width, gamma, choose != "all",
+                                        block.get("double_flip_decay", 0.5), np.log(cap) if log else cap)
+    else:
+        corrected = theory.corrected_bound(fwd(theta0) - fwd(star), step0, width, gamma, choose != "all")
     return {
         "bound_paper": theory.paper_bound(step0, width, gamma),
         "bound_paper_base_gamma": theory.paper_bound_base_gamma(step0, width, gamma),
-        "bound_corrected": theory.corrected_bound(fwd(theta0) - fwd(star), step0, width, gamma, choose != "all"),
+        "bound_corrected": corrected,
     }
+
+
+def _per(value, names) -> np.ndarray:
+    """A block's one-value-or-per-parameter option as a row (parameters,)."""
+    return np.array([value[n] if isinstance(value, dict) else value for n in names], dtype=float)
 
 
 def bound_values(bounds: dict[str, np.ndarray], j: int) -> dict[str, int | None]:

@@ -31,6 +31,7 @@
       case "state": return state(m);
       case "chat": return addChat(m.entry);
       case "theta": S.thetaHistory = m.history; renderTheta(); return;
+      case "targets": S.targets = m.targets || {}; renderTheta(); return;
       case "trial_start": S.trails.push({ trial: m.trial, points: [] }); S.dirty = true; return;
       case "trial_end": S.trials = S.trials.filter((t) => t.index !== m.stats.index).concat([m.stats]); renderTrials(); return;
       case "run_state": S.state = m.state; if (m.message) showError(m.message); renderState(); return;
@@ -42,7 +43,7 @@
     }
   }
   function hello(m) {
-    S.scene = m.scene; S.frame = m.frame; S.trails = m.trails; S.thetaHistory = m.theta_history;
+    S.scene = m.scene; S.frame = m.frame; S.trails = m.trails; S.thetaHistory = m.theta_history; S.targets = m.targets || {};
     S.trials = m.trials; S.status = m.status || {}; S.rates = m.rates || {}; S.state = m.state;
     S.configs = m.configs; S.config = m.config; S.record = m.record; S.bounds = null;
     if (!m.image) $("sim-panel").hidden = true; // a new session: its frames come as they render
@@ -142,7 +143,10 @@
     const body = $("theta-table").tBodies[0]; body.replaceChildren();
     params.forEach((p, i) => {
       const tr = el("tr"); const name = el("td", null, "θ_" + p.name); name.style.color = COLORS[i % 10]; tr.appendChild(name);
-      tr.appendChild(el("td", null, fmt(now[p.name]))); tr.appendChild(el("td", "muted", `[${fmt(p.lower)}, ${fmt(p.upper)}]`)); body.appendChild(tr);
+      tr.appendChild(el("td", null, fmt(now[p.name]))); tr.appendChild(el("td", "muted", `[${fmt(p.lower)}, ${fmt(p.upper)}]`));
+      const t = (S.targets || {})[p.name]; // a standing request: its limit, how the last trial stood, its status
+      tr.appendChild(el("td", t ? "target " + t.status : "muted", t ? `${t.object || p.name} ${t.describe}` + (t.z !== null && t.z !== undefined ? ` (last ${fmt(t.z)} m, ${t.status})` : ` (${t.status})`) : "—"));
+      body.appendChild(tr);
     });
     const c = $("theta-plot"), g = c.getContext("2d"), W = c.width, H = c.height, L = 38, R = 8, T = 8, B = 22;
     g.clearRect(0, 0, W, H);
