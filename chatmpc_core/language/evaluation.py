@@ -167,7 +167,7 @@ def evaluate_extractor(
             failures += 1
         latencies.append((time.perf_counter() - start) * 1e3)
         cpu.append((time.thread_time() - start_cpu) * 1e3)
-        asked = getattr(intent, "clarification", None) is not None
+        asked = isinstance(intent, Intent) and intent.clarification is not None
         questions += asked
         predicted = {k: int(v) for k, v in intent.marker.items() if v} if intent.understood else {}
         if s.marker is not None and s.intent != NONE:  # a marker label: compare markers

@@ -22,7 +22,7 @@ import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Iterable, Protocol
+from typing import Any, Iterable, Protocol, runtime_checkable
 
 import yaml
 
@@ -263,6 +263,13 @@ class Record(Protocol):
     def end_trajectory(self) -> None: ...
     def summary(self, data: dict) -> None: ...
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class FileRecord(Record, Protocol):
+    """a record with a folder of its own, which files (figures, videos) can be written into"""
+
+    def open(self, rel: str, mode: str = "wb", **kwargs: Any): ...
 
 
 class RunRecord:

@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from chatmpc_core.records.video import TrialVideo
+from chatmpc_core.records.writer import FileRecord
 
 
 class FrameTap:
@@ -28,7 +29,7 @@ class FrameTap:
                  on_error: Callable[[str], None]) -> None:
         self.plant = plant
         self.period = 1.0 / listener_hz if listener_hz and listener_hz > 0 else None
-        self.video_on = bool(getattr(output, "video", False)) and hasattr(record, "open")
+        self.video_on = bool(output.video) and isinstance(record, FileRecord)
         self.output, self.record, self.on_error = output, record, on_error
         self.broken = False
         self.video: TrialVideo | None = None

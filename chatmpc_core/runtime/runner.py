@@ -89,7 +89,7 @@ class Runner:
         self._interrupted = False
         self._listener_failed: set[str] = set()
         self._summary_at = 0.0
-        self.frames = FrameTap(experiment.plant, experiment.config.output, getattr(self.listener, "frames_hz", 0)
+        self.frames = FrameTap(experiment.plant, experiment.config.output, self.listener.frames_hz
                                if self.watched else 0, record, lambda e: self._event("render_error", error=e))
 
     # --- the run -------------------------------------------------------------------------------
