@@ -74,8 +74,8 @@ def test_a_suite_of_every_kind_runs_env_a_and_its_own_tests_pass(tmp_path, chatm
         capture_output=True, text=True, env={**__import__("os").environ, **env}, cwd=tests, timeout=600,
     )
     assert own.returncode == 0, own.stdout[-3000:] + own.stderr[-2000:]
-    # It loads its fixtures from the 0.1 path, which still works and says where it went.
-    assert "chatmpc_core.testing moved to chatmpc_core.api.testing" in own.stdout
+    # Its fixture module (``pytest_plugins = ["chatmpc_core.testing"]``) is where 0.1 had it.
+    assert "moved to" not in own.stdout + own.stderr
 
 
 def test_old_import_paths_are_the_new_modules_and_say_where_they_went():

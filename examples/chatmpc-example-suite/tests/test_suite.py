@@ -1,10 +1,10 @@
-"""The plugin's own tests: registered with chatmpc_core.api.testing, not installed."""
+"""The plugin's own tests: registered with chatmpc_core.testing, not installed."""
 
 from pathlib import Path
 
 import chatmpc_example_suite
 
-pytest_plugins = ["chatmpc_core.api.testing"]
+pytest_plugins = ["chatmpc_core.testing"]
 
 HERE = Path(__file__).resolve().parent.parent
 
