@@ -1,4 +1,4 @@
-"""The sentence-embedding extractor: negation-aware direction, rejection, offline model, cache.
+"""The sentence-embedding extractor: negation-aware direction, rejection, offline model.
 
 Fast tests use a hashed bag-of-words embedder; the tests marked "real" load the packaged
 all-MiniLM-L6-v2 once per module.
@@ -14,8 +14,8 @@ import pytest
 
 from conftest import CONFIGS, write
 from chatmpc_core import Context, ParameterSpec
-from chatmpc_core.errors import ComponentError
-from chatmpc_core.registry import load_registry
+from chatmpc_core.api.errors import ComponentError
+from chatmpc_core.config.registry import load_registry
 from chatmpc_plugins.extractors import sbert_knn
 from chatmpc_plugins.extractors.sbert_knn import SbertKnnExtractor, signed_terms, stem
 
@@ -217,40 +217,6 @@ def test_more_out_of_scope_prompts_come_from_a_file(tmp_path):
     with pytest.raises(ComponentError) as err:
         build(out_of_scope_examples=str(tmp_path / "missing.txt"))
     assert err.value.field == "out_of_scope_examples"
-
-
-# --- embeddings are computed once and cached ----------------------------------------------------
-
-
-def test_example_embeddings_are_cached_on_disk_by_model_and_examples(tmp_path):
-    cache = tmp_path / "emb"
-    first = HashedWords()
-    build(embedder=first, cache=True, cache_dir=str(cache))
-    assert first.calls == 1 and len(list(cache.glob("*.npy"))) == 1
-    again = HashedWords()
-    build(embedder=again, cache=True, cache_dir=str(cache))
-    assert again.calls == 0
-    other = HashedWords(dim=128)
-    other.name = "another-model"
-    build(embedder=other, cache=True, cache_dir=str(cache))
-    assert other.calls == 1 and len(list(cache.glob("*.npy"))) == 2
-
-
-def test_a_broken_or_unwritable_cache_only_costs_time(tmp_path):
-    cache = tmp_path / "emb"
-    build(cache=True, cache_dir=str(cache))
-    for f in cache.glob("*.npy"):
-        f.write_bytes(b"not an array")
-    embedder = HashedWords()
-    extractor = build(embedder=embedder, cache=True, cache_dir=str(cache))
-    assert embedder.calls == 1 and extractor.extract("Separate from the vase.").understood
-    blocked = write(tmp_path / "file", "a file where the cache folder should be")
-    assert build(cache=True, cache_dir=str(blocked / "sub")).extract("Separate from the vase.").understood
-
-
-def test_the_default_cache_is_in_the_user_cache_folder(tmp_path, monkeypatch):
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    assert sbert_knn.default_cache_dir() == tmp_path / "chatmpc" / "embeddings"
 
 
 # --- packaging -----------------------------------------------------------------------------------

@@ -3,12 +3,15 @@ and the paper's k nearest neighbours. Each scores a prompt from its text and its
 
 from __future__ import annotations
 
+import hashlib
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
-from chatmpc_core.intents import IntentSpec
+from chatmpc_core.language.intents import IntentSpec
 from chatmpc_plugins.extractors.sbert.lexicon import Vocabulary, stem, tokens
 from chatmpc_plugins.extractors.sbert.parts import mention_words
 
@@ -20,11 +23,17 @@ class Linear:
     coef: np.ndarray
     intercept: np.ndarray
 
+    MAX_ITER = 2000
+
     @classmethod
-    def fit(cls, X: np.ndarray, y: np.ndarray, C: float) -> "Linear":
+    def fit(cls, X: np.ndarray, y: np.ndarray, C: float, cache: "FitCache | None" = None) -> "Linear":
+        """Logistic regression (scikit-learn's, L2 penalty ``C``); with ``cache``, a fit of the
+        very same data is read back instead (no scikit-learn import, no fitting)."""
+        if cache is not None:
+            return cache.fit(X, y, C)
         from sklearn.linear_model import LogisticRegression
 
-        model = LogisticRegression(C=C, max_iter=2000).fit(X, y)
+        model = LogisticRegression(C=C, max_iter=cls.MAX_ITER).fit(X, y)
         return cls(model.coef_.astype(np.float32), model.intercept_.astype(np.float32))
 
     def logits(self, x: np.ndarray) -> np.ndarray:
@@ -39,6 +48,47 @@ class Linear:
         return z / z.sum()
 
 
+class FitCache:
+    """Fitted regressions on disk, keyed by their training data (features, labels, C) and the
+    scikit-learn version: building an extractor on the same examples again reads them back.
+    Any trouble reading or writing means fitting anew."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    @staticmethod
+    def _version() -> str:
+        from importlib import metadata
+
+        try:
+            return metadata.version("scikit-learn")
+        except metadata.PackageNotFoundError:
+            return "none"
+
+    def key(self, X: np.ndarray, y: np.ndarray, C: float) -> str:
+        h = hashlib.sha1(repr((X.shape, X.dtype.str, y.shape, float(C), Linear.MAX_ITER, self._version())).encode())
+        h.update(np.ascontiguousarray(X).tobytes())
+        h.update(np.ascontiguousarray(y, dtype=np.int64).tobytes())
+        return h.hexdigest()
+
+    def fit(self, X: np.ndarray, y: np.ndarray, C: float) -> Linear:
+        path = self.folder / f"{self.key(X, y, C)}.npz"
+        try:
+            with np.load(path) as saved:
+                return Linear(saved["coef"], saved["intercept"])
+        except (OSError, ValueError, KeyError):
+            pass
+        fitted = Linear.fit(X, y, C)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+            np.savez(tmp, coef=fitted.coef, intercept=fitted.intercept)
+            tmp.replace(path)
+        except OSError:
+            pass  # a read-only or full disk costs build time, nothing else
+        return fitted
+
+
 @dataclass
 class TrainingSet:
     intents: list[IntentSpec]
@@ -50,6 +100,8 @@ class TrainingSet:
     none_embeddings: np.ndarray
     dictionary: frozenset[str] = frozenset()
     """Words known to be spelt right (the sentence model's word list), for the speller."""
+    fits: FitCache | None = None
+    """Where fitted regressions are kept between builds (None: fit every time)."""
 
 
 class Classifier(Protocol):
@@ -109,7 +161,7 @@ class Factored:
             for t, e in zip([*data.texts, *data.none_texts], np.vstack([data.embeddings, data.none_embeddings]))
         ])
         y = np.r_[example_group, np.full(len(data.none_texts), len(self.groups))]
-        self.group_model = Linear.fit(X, y, self.C_GROUP) if len(set(y.tolist())) > 1 else None
+        self.group_model = Linear.fit(X, y, self.C_GROUP, data.fits) if len(set(y.tolist())) > 1 else None
         self.has_none = bool(data.none_texts)
 
         # Two intents that move the same parameters in opposite ways form a pair, its "up" side
@@ -126,7 +178,7 @@ class Factored:
             elif len(members) > 1:
                 sel = example_group == g
                 X = np.vstack([self._within_features(t, e) for t, e in zip(texts[sel], data.embeddings[sel])])
-                self.within[g] = (members, Linear.fit(X, data.labels[sel], self.C_DIRECTION))
+                self.within[g] = (members, Linear.fit(X, data.labels[sel], self.C_DIRECTION, data.fits))
         self.pair_slot = {g: j for j, g in enumerate(self.pairs)}
         self.centres = {g: data.embeddings[example_group == g].mean(axis=0) for g in self.pairs}
         if self.pairs:
@@ -135,8 +187,8 @@ class Factored:
             y = np.array([int(label == self.pairs[g][0]) for g, label in zip(groups, labels)])
             words = np.vstack([self._direction_features(t, g) for t, g in zip(texts[sel], groups)])
             centred = data.embeddings[sel] - np.vstack([self.centres[g] for g in groups])
-            self.direction_words = Linear.fit(words, y, self.C_DIRECTION)
-            self.direction_embedding = Linear.fit(centred, y, self.C_DIRECTION_EMBEDDING)
+            self.direction_words = Linear.fit(words, y, self.C_DIRECTION, data.fits)
+            self.direction_embedding = Linear.fit(centred, y, self.C_DIRECTION_EMBEDDING, data.fits)
 
     def _group_features(self, text: str, e: np.ndarray) -> np.ndarray:
         parts = [self.EMBEDDING_WEIGHT * e, self.vocab.vector(text, signed=False, terms=self.vocab.plain_terms(text))]
@@ -205,7 +257,7 @@ class FlatLogReg:
         X = np.vstack([data.embeddings, data.none_embeddings])
         y = np.r_[data.labels, np.full(len(data.none_texts), self.n)]
         self.classes = sorted(set(y.tolist()))
-        self.model = Linear.fit(X, y, self.C) if len(self.classes) > 1 else None
+        self.model = Linear.fit(X, y, self.C, data.fits) if len(self.classes) > 1 else None
 
     def scores(self, text: str, e: np.ndarray) -> tuple[np.ndarray, float]:
         full = np.zeros(self.n + 1)

@@ -201,6 +201,7 @@ _SO_TARGET_SUFFIXES = ("ly", "ful", "ous")
 _KEEP_E = frozenset({"huge", "care"})  # not "hug", not "car"
 
 
+@functools.lru_cache(maxsize=1 << 16)  # a build stems some 50 000 words, of a few thousand kinds
 def stem(word: str) -> str:
     """A light suffix stripper: enough to meet "closer" with "close", "carefully" with "careful"."""
     if word.endswith("'s") and len(word) > 3:  # "the toy's rubber"
