@@ -1,12 +1,27 @@
-"""Time the cbf_mpc controller against Clarabel solving the same QPs directly.
+"""Time the cbf_mpc controller's ``act`` against its QP solvers called directly on the same QPs.
 
-    python benchmarks/bench_cbf_mpc.py [--horizon 20] [--steps 300] [--no-cvxpy]
+    python benchmarks/bench_cbf_mpc.py [--horizon 20] [--steps 300] [--repeats 5] [--json]
 
-Runs the closed loop of experiment A (vase (-1,-3), toy (-3,-1), start [-5,-5,0,0]) and times
-every ``ctrl.act``. After each step it takes that step's QP as cvxpy compiles it (P, q, A, b and
-the cones, exactly what cvxpy would hand Clarabel), and later solves each of them with
-``clarabel.DefaultSolver(...).solve()``, timing setup + solve and the solve alone. The ratio
-act / direct is the controller's overhead over the bare solver.
+Runs the closed loop of experiment A (vase (-1,-3), toy (-3,-1), start [-5,-5,0,0]) with the
+default solver and times every ``ctrl.act``. After each step (outside the timed region) it
+takes the QP that step handed to the solver: the condensed QP  min ½ uᵀPu + qᵀu  s.t.
+-b ≤ u ≤ b, G u ≥ l  (module ``cbf_condensed``). Then, with no framework in between, it solves
+every one of those QPs
+
+* ``daqp_direct_ms``: ``daqp.solve(P, q, G, bu, bl)``, a fresh call per QP (setup + solve);
+* ``daqp_warm_ms``: one ``daqp.Model`` updated in place QP after QP (what the controller does);
+* ``osqp_direct_ms``: one ``osqp.OSQP`` updated in place and warm-started, the controller's
+  settings (eps 1e-8);
+* ``clarabel_direct_ms``: ``clarabel.DefaultSolver`` + ``solve`` on the same QP in conic form;
+* ``clarabel_sparse_direct_ms``: the same on cvxpy's compiled sparse problem of that step (what
+  ``solver: clarabel`` solves);
+* ``daqp_cvxpy_form_ms``: ``daqp.solve`` on that compiled problem as cvxpy hands it to DAQP
+  (dense, 162 variables at H = 20, the dynamics as equality rows).
+
+The closed loop and the direct solves alternate ``--repeats`` times so that both see the same
+machine load; each figure is the median over all steps and repeats. ``act_over_daqp`` is
+act_ms / daqp_direct_ms. ``act_ms_by_solver`` times the closed loop with every solver.
+One thread: BLAS and Clarabel are limited to one before numpy is imported.
 """
 
 from __future__ import annotations
@@ -18,6 +33,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "RAYO
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -26,22 +42,19 @@ from chatmpc_core import Context, Environment, Obstacle  # noqa: E402
 from chatmpc_plugins.controllers.cbf_mpc import CbfMpc  # noqa: E402
 from chatmpc_plugins.plants.double_integrator import DoubleIntegrator  # noqa: E402
 
-APPROACH = 50
-"""Steps counted as the approach (obstacle constraints matter); later ones sit at the goal."""
+SOLVERS = ("daqp", "osqp", "clarabel")
 
 
-def build(horizon: int, backend: str):
+def build(horizon: int, solver: str = "daqp", backend: str = "direct"):
     plant = DoubleIntegrator(DoubleIntegrator.Params(dt=0.2, x0=(-5, -5, 0, 0)), Context())
     obstacles = (Obstacle("vase", (-1, -3), 0.5), Obstacle("toy", (-3, -1), 0.5))
     ctx = Context(environment=Environment(obstacles=obstacles, goal=(0, 0)), plant=plant)
-    return plant, CbfMpc(CbfMpc.Params(horizon=horizon, backend=backend), ctx)
+    return plant, CbfMpc(CbfMpc.Params(horizon=horizon, solver=solver, backend=backend), ctx)
 
 
-def closed_loop(horizon: int, steps: int, backend: str, capture: bool):
-    """Per-step act times (ms), inputs, and (if ``capture``) each step's QP as cvxpy sees it."""
-    import cvxpy as cp
-
-    plant, ctrl = build(horizon, backend)
+def closed_loop(horizon: int, steps: int, solver: str, capture: bool):
+    """Per-step act times (ms), inputs, fallbacks, and (if ``capture``) each step's QP."""
+    plant, ctrl = build(horizon, solver)
     x = plant.reset()
     ctrl.reset(x)
     times, inputs, qps, fallbacks = [], [], [], 0
@@ -52,87 +65,178 @@ def closed_loop(horizon: int, steps: int, backend: str, capture: bool):
         inputs.append(action.u)
         fallbacks += action.fallback is not None
         if capture:
-            # The parameters of the step's last solve; copying them out of the controller is
-            # outside the timed region.
-            ctrl._qp.sync()
-            data, _, _ = ctrl.problem.get_problem_data(cp.CLARABEL)
-            qps.append(data)
+            qp = ctrl._qp
+            q, G, lower, _ = qp.data()  # the data of the step's last solve
+            qps.append((q, G.copy(), lower, qp.e0 + qp.goal_state, qp.reference, ctrl._theta.copy()))
         x = plant.step(action.u)
     return np.array(times), np.array(inputs), qps, fallbacks, ctrl
 
 
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return (time.perf_counter() - t0) * 1e3, out
+
+
 def solve_directly(qps, ctrl):
-    """Solve every captured QP with Clarabel's own API; (setup+solve ms, solve ms, u)."""
+    """Each solver on every captured QP: {name: (ms per QP, first inputs)}."""
     import clarabel
+    import daqp
+    import osqp
     import scipy.sparse as sp
 
+    qp = ctrl._qp
+    P, nvar, bound = qp.P, qp.nvar, qp.bound
+    m = qp.m
+    bupper = np.concatenate([np.full(nvar, bound), np.full(m, 1e30)])
+    first = lambda u: np.asarray(u)[: ctrl.B.shape[1]]  # noqa: E731
+    out = {}
+
+    ms, us = [], []
+    for q, G, lower, *_ in qps:
+        blower = np.concatenate([np.full(nvar, -bound), lower])
+        t, (u, _, flag, _) = timed(lambda: daqp.solve(P, q, G, bupper, blower))
+        ms.append(t)
+        us.append(first(u))
+    out["daqp_direct"] = (ms, us)
+
+    ms, us, model = [], [], None
+    for q, G, lower, *_ in qps:
+        blower = np.concatenate([np.full(nvar, -bound), lower])
+        if model is None:
+            model = daqp.Model()
+            t, _ = timed(lambda: model.setup(P, q, G, bupper, blower))
+        else:
+            t, _ = timed(lambda: model.update(f=q, A=G, blower=blower))
+        t2, (u, *_) = timed(model.solve)
+        ms.append(t + t2)
+        us.append(first(u))
+    out["daqp_warm"] = (ms, us)
+
+    from chatmpc_plugins.controllers.cbf_solvers import _OSQP_DEFAULTS
+
+    A_pattern = sp.vstack([sp.identity(nvar), sp.csc_matrix(np.ones((m, nvar)))], format="csc")
+    P_upper = sp.triu(sp.csc_matrix(P), format="csc")
+    for M in (A_pattern, P_upper):
+        M.indices, M.indptr = M.indices.astype(np.int32), M.indptr.astype(np.int32)
+    ms, us, solver = [], [], None
+    upper = np.concatenate([np.full(nvar, bound), np.full(m, np.inf)])
+    for q, G, lower, *_ in qps:
+        values = np.vstack([np.ones((1, nvar)), G]).ravel(order="F")
+        low = np.concatenate([np.full(nvar, -bound), lower])
+        if solver is None:
+            solver = osqp.OSQP()
+            A = sp.csc_matrix((values, A_pattern.indices, A_pattern.indptr), shape=A_pattern.shape)
+            t, _ = timed(lambda: solver.setup(P_upper, q, A, low, upper, **_OSQP_DEFAULTS))
+        else:
+            t, _ = timed(lambda: solver.update(q=q, l=low, Ax=values))
+        t2, result = timed(lambda: solver.solve(raise_error=False))
+        ms.append(t + t2)
+        us.append(first(result.x))
+    out["osqp_direct"] = (ms, us)
+
     settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.max_threads = 1
-    u_var = ctrl._qp.U
-    full, solve_only, inputs = [], [], []
-    for data in qps:
+    settings.verbose, settings.max_threads = False, 1
+    eye = sp.identity(nvar, format="csc")
+    ms, us = [], []
+    for q, G, lower, *_ in qps:
+        A = sp.vstack([eye, -eye, -sp.csc_matrix(G)], format="csc")
+        b = np.concatenate([np.full(2 * nvar, bound), -lower])
+        cones = [clarabel.NonnegativeConeT(b.size)]
+        t, result = timed(lambda: clarabel.DefaultSolver(P_upper, q, A, b, cones, settings).solve())
+        ms.append(t)
+        us.append(first(result.x))
+    out["clarabel_direct"] = (ms, us)
+
+    out.update(compiled_forms(qps, ctrl, settings))
+    return out
+
+
+def compiled_forms(qps, ctrl, settings):
+    """Clarabel and DAQP on cvxpy's compiled (uncondensed) problem of each captured step."""
+    import clarabel
+    import cvxpy as cp
+    import daqp
+    import scipy.sparse as sp
+
+    from chatmpc_plugins.controllers.cbf_qp import _Problem
+
+    problem = _Problem(ctrl.A, ctrl.B, ctrl.goal_state, ctrl._obstacles, ctrl.params, ctrl._theta)
+    out = {"clarabel_sparse_direct": ([], []), "daqp_cvxpy_form": ([], [])}
+    for *_, x, reference, theta in qps:
+        problem.set_theta(theta)
+        problem.load(x, reference)
+        problem.sync()
+        data, _, _ = problem.problem.get_problem_data(cp.CLARABEL)
         dims = data["dims"]
         cones = [clarabel.ZeroConeT(dims.zero), clarabel.NonnegativeConeT(dims.nonneg)]
-        P = sp.triu(data["P"]).tocsc()
-        q, A, b = data["c"], data["A"].tocsc(), data["b"]
-        t0 = time.perf_counter()
-        solver = clarabel.DefaultSolver(P, q, A, b, cones, settings)
-        t1 = time.perf_counter()
-        solution = solver.solve()
-        t2 = time.perf_counter()
-        full.append((t2 - t0) * 1e3)
-        solve_only.append((t2 - t1) * 1e3)
-        start = data["param_prob"].var_id_to_col[u_var.id]
-        u = np.asarray(solution.x)[start : start + u_var.size].reshape(u_var.shape, order="F")
-        inputs.append(u[:, 0])
-    return np.array(full), np.array(solve_only), np.array(inputs)
-
-
-def row(label, ms):
-    return (
-        f"{label:<38} {np.median(ms):8.3f} {np.median(ms[:APPROACH]):9.3f} "
-        f"{np.percentile(ms, 90):8.3f} {np.max(ms):8.3f}"
-    )
+        P, q, A, b = sp.triu(data["P"]).tocsc(), data["c"], data["A"].tocsc(), data["b"]
+        start = data["param_prob"].var_id_to_col[problem.U.id]
+        first = slice(start, start + ctrl.B.shape[1])
+        t, result = timed(lambda: clarabel.DefaultSolver(P, q, A, b, cones, settings).solve())
+        out["clarabel_sparse_direct"][0].append(t)
+        out["clarabel_sparse_direct"][1].append(np.asarray(result.x)[first])
+        # As cvxpy hands it to DAQP: dense, the equalities as rows of sense 5, the Hessian
+        # singular in h (automatic proximal regularisation).
+        H, A_dense = data["P"].toarray(), A.toarray()
+        lower = np.concatenate([b[: dims.zero], np.full(dims.nonneg, -1e30)])
+        sense = np.concatenate([np.full(dims.zero, 5), np.zeros(dims.nonneg)]).astype(np.intc)
+        t, (u, *_) = timed(lambda: daqp.solve(H, q, A_dense, b, lower, sense))
+        out["daqp_cvxpy_form"][0].append(t)
+        out["daqp_cvxpy_form"][1].append(np.asarray(u)[first])
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--horizon", type=int, default=20)
     parser.add_argument("--steps", type=int, default=300)
-    parser.add_argument("--no-cvxpy", action="store_true", help="skip the problem.solve backend")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
 
-    act_ms, act_u, qps, fallbacks, ctrl = closed_loop(args.horizon, args.steps, "clarabel", True)
-    # The captured QPs are replayed right away, on the same machine state, as the controller ran.
-    direct_full, direct_solve, direct_u = solve_directly(qps, ctrl)
-    rows = [
-        ("act, backend=clarabel (default)", act_ms),
-        ("Clarabel direct: DefaultSolver+solve", direct_full),
-        ("Clarabel direct: solve() only", direct_solve),
-    ]
-    if not args.no_cvxpy:
-        cvxpy_ms, cvxpy_u, _, _, _ = closed_loop(args.horizon, args.steps, "cvxpy", False)
-        rows.insert(1, ("act, backend=cvxpy (problem.solve)", cvxpy_ms))
+    act, direct, by_solver = [], {}, {s: [] for s in SOLVERS}
+    for _ in range(args.repeats):
+        ms, act_u, qps, fallbacks, ctrl = closed_loop(args.horizon, args.steps, "daqp", True)
+        act += list(ms)
+        for name, (times, inputs) in solve_directly(qps, ctrl).items():
+            direct.setdefault(name, []).extend(times)
+            # Same QPs: each solver's first input is the controller's.
+            gap = float(np.max(np.abs(np.array(inputs) - act_u)))
+            direct[name + "_max_du"] = max(direct.get(name + "_max_du", 0.0), gap)
+        for solver in SOLVERS:
+            by_solver[solver] += list(closed_loop(args.horizon, args.steps, solver, False)[0])
 
     qp = ctrl._qp
-    nvar = qps[0]["A"].shape[1]
-    print(
-        f"cbf_mpc, env A, H={args.horizon}, {args.steps} steps, {len(qp.radii)} obstacles, "
-        f"QP {nvar} variables x {qps[0]['A'].shape[0]} constraints, one thread; "
-        f"controller path: {ctrl.backend}; fallbacks: {fallbacks}"
-    )
-    print(f"{'ms per step':<38} {'median':>8} {'med<' + str(APPROACH):>9} {'p90':>8} {'max':>8}")
-    for label, ms in rows:
-        print(row(label, ms))
-    print(
-        f"ratio act / direct (median): {np.median(act_ms) / np.median(direct_full):.2f} "
-        f"(vs DefaultSolver+solve), {np.median(act_ms) / np.median(direct_solve):.2f} "
-        f"(vs solve() only)"
-    )
-    print(f"max |u_act - u_direct| over the run: {np.max(np.abs(act_u - direct_u)):.2e}")
-    if not args.no_cvxpy:
-        print(f"max |u_act - u_problem.solve| over the run: {np.max(np.abs(act_u - cvxpy_u)):.2e}")
+    result = {
+        "benchmark": "cbf_mpc act vs its QP solvers, env A",
+        "horizon": args.horizon,
+        "steps": args.steps,
+        "repeats": args.repeats,
+        "solver": ctrl.backend,
+        "qp": f"{qp.nvar} variables, {qp.nvar} bounds + {qp.m} barrier rows",
+        "fallbacks": fallbacks,
+        "threads": 1,
+        "act_ms": float(np.median(act)),
+        **{f"{name}_ms": float(np.median(times)) for name, times in direct.items() if not name.endswith("_du")},
+        "act_ms_by_solver": {s: float(np.median(t)) for s, t in by_solver.items()},
+        "max_input_difference": {k[: -len("_max_du")]: v for k, v in direct.items() if k.endswith("_du")},
+    }
+    result["act_over_daqp"] = result["act_ms"] / result["daqp_direct_ms"]
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(f"cbf_mpc, env A, H={args.horizon}, {args.steps} steps x {args.repeats}, QP {result['qp']}, "
+          f"one thread; controller solver: {result['solver']}; fallbacks: {fallbacks}")
+    print(f"{'median ms per step':<46} {'ms':>8}")
+    print(f"{'act (solver daqp, the default)':<46} {result['act_ms']:8.3f}")
+    for name in ("daqp_direct", "daqp_warm", "osqp_direct", "clarabel_direct", "clarabel_sparse_direct",
+                 "daqp_cvxpy_form"):
+        print(f"{name + ' (same QPs, no framework)':<46} {result[name + '_ms']:8.3f}")
+    for solver, ms in result["act_ms_by_solver"].items():
+        print(f"{'act with solver ' + solver:<46} {ms:8.3f}")
+    print(f"act / daqp_direct: {result['act_over_daqp']:.2f}")
+    print("max |u_act - u_direct|: " + ", ".join(f"{k} {v:.1e}" for k, v in result["max_input_difference"].items()))
 
 
 if __name__ == "__main__":

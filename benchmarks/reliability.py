@@ -24,7 +24,7 @@ Parts so far (each prints how many cases it tried and how many ended cleanly):
   extractor's interpreter, θ accumulating. Clean: one answer with a reply, θ finite and within
   its bounds after it, strict JSON, the answer within the interpreter's time budget.
 * ``faults``: faults injected in real runs (in-process): a controller that raises, returns NaN,
-  a wrong-shaped input or a NaN solve time; Clarabel failing on 10 % of cbf_mpc's solves; an
+  a wrong-shaped input or a NaN solve time; the QP solver failing on 10 % of cbf_mpc's solves; an
   extractor that raises, names an unknown parameter, gives values outside {-1, 0, 1}, returns
   something else or hangs; the run's extractor talking to each broken LLM server. Clean: the run
   ends (under a timeout) with a complete strict-JSON record and an event for the fault.

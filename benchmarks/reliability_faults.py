@@ -86,21 +86,23 @@ def _controller_fault(kind: str, seed: int):
 
 
 def _solver_fault(seed: int):
-    """Clarabel (cbf_mpc's direct path) fails every solve of a step on 10 % of the steps."""
-    from chatmpc_plugins.controllers import cbf_mpc
-
+    """cbf_mpc's QP solver (whichever its ``solver`` field chooses) fails every solve of a step
+    on 10 % of the steps."""
     fire = _Nth(p=0.10, at=(5,), seed=seed)
     failing = {"now": False, "steps": 0}
-    original = cbf_mpc._DirectClarabel.solve
-
-    def solve(self):
-        status, U, E = original(self)
-        return ("solver_error", None, None) if failing["now"] else (status, U, E)
 
     def patch(exp):
-        if exp.controller.backend != "clarabel":
-            raise RuntimeError("cbf_mpc does not use the direct Clarabel path")
-        act = exp.controller.act
+        controller = exp.controller
+        if controller.backend == "cvxpy":
+            raise RuntimeError("cbf_mpc does not use a direct solver path")
+        qp = controller._ensure_built()
+        original = qp.solve
+
+        def solve():
+            status, U, E = original()
+            return ("solver_error", None, None) if failing["now"] else (status, U, E)
+
+        act = controller.act
 
         def stepped(x):
             failing["now"] = fire()
@@ -110,9 +112,9 @@ def _solver_fault(seed: int):
             finally:
                 failing["now"] = False
 
-        exp.controller.act = stepped
-        cbf_mpc._DirectClarabel.solve = solve
-        return lambda: setattr(cbf_mpc._DirectClarabel, "solve", original)
+        controller.act = stepped
+        qp.solve = solve
+        return lambda: setattr(qp, "solve", original)
     return patch
 
 
@@ -166,7 +168,7 @@ FAULT_CASES: dict[str, tuple[str, Any]] = {
 def injected_faults(repeat: int = 1, seed: int = 0, timeout_s: int = 120, only: list[str] | None = None) -> dict:
     """Each fault case in a real run (``repeat`` times, other seeds). Clean: the run ends within
     ``timeout_s`` with a complete strict-JSON record, and the fault left an event."""
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
     from chatmpc_core.runtime.session import run_session
 
     out = {"cases": 0, "clean": 0, "unclean": [], "seconds": 0.0}

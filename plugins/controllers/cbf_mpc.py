@@ -1,4 +1,4 @@
-"""Linear MPC with discrete control barrier functions (paper §V-A), solved by Clarabel.
+"""Linear MPC with discrete control barrier functions (paper §V-A), solved by DAQP, OSQP or Clarabel.
 
 The plant must offer ``linear_model()`` -> (A, B) with the position in the first two states.
 Each step solves the QP
@@ -28,19 +28,41 @@ plan, and the old plan's tangents (taken beside or past an obstacle) can exclude
 path although tangents at the current position admit one. Both are lower bounds of h, so the
 retry keeps every guarantee above; ``relinearisations`` counts these retries.
 
-Compile once (module ``cbf_qp``). The cvxpy problem is built a single time with θ, the linearisation and x0 as
-``cp.Parameter``; it is DPP thanks to an auxiliary variable h[o, i] (a parameter times a
-variable), so re-solving after ``set_theta`` never recompiles. By default each step then maps
-the parameter values to Clarabel's data with the affine map cvxpy compiled, updates a
-persistent ``clarabel.DefaultSolver`` in place and solves it; that map is checked against
-cvxpy's own problem data when it is built, and ``backend="cvxpy"`` (or any mismatch) uses
-``problem.solve`` instead.
+Solvers (field ``solver``). The same QP is solved, in one of two equivalent forms:
+
+* ``daqp`` (the default): the QP condensed onto the inputs (module ``cbf_condensed``: states and
+  h eliminated through the linear model; 2H variables, the input bounds and one row per obstacle
+  and step) solved by the dual active-set solver DAQP (module ``cbf_solvers``), afresh each step:
+  on this QP that is as fast as updating a kept workspace (``solver_options: {warm_start:
+  true}`` keeps one per episode, started from the last active set). Active-set solutions are
+  exact, so its plans are Clarabel's to Clarabel's tolerance. Dense, its cost grows as H³:
+  beyond a horizon of about 100 ``clarabel`` is faster.
+* ``osqp``: the condensed QP solved by OSQP (ADMM, tolerances 1e-8), one workspace per episode
+  updated in place and warm-started from the last primal and dual solution.
+* ``clarabel``: the cvxpy problem (module ``cbf_qp``), built once with θ, the linearisation and
+  x0 as ``cp.Parameter``; DPP thanks to an auxiliary variable h[o, i] (a parameter times a
+  variable), so ``set_theta`` never recompiles. Each step maps the parameter values to
+  Clarabel's data with the affine map cvxpy compiled (checked against cvxpy's own problem data
+  when built; a mismatch uses ``problem.solve``), updates a persistent
+  ``clarabel.DefaultSolver`` in place and solves it (interior point: no warm start).
+
+On the condensed QP a barrier row counts as met within the solver's tolerance (1e-6 m² for
+DAQP, 1e-5 for OSQP), as an interior-point solver's plans meet it: a QP infeasible by less is
+solved once more with its rows relaxed by half that. ``backend="cvxpy"`` calls ``problem.solve``
+with the chosen solver every step (the reference: slower, same plans). ``solver_options`` are
+the chosen solver's settings, checked when the controller is built (a misspelt one is an error
+naming it); the slack QP below is always Clarabel's, with ``solver_options`` only under
+``solver: clarabel``. cvxpy and Clarabel are imported only when the slack QP or ``solver:
+clarabel`` needs them. ``benchmarks/bench_cbf_mpc.py`` times ``act`` against the solvers called
+directly on the same QPs.
 
 Why a check beyond the horizon. The barrier condition binds only over the horizon: with a short
 horizon the robot may speed towards an obstacle along a plan that is safe for H steps and end in
 a state from which no input keeps it out (bounded inputs cannot brake or swerve in time; with
 ``horizon: 6`` in environment B the bare controller ends 0.16 m inside the toy). With ``rescue``
-(the default) every solved plan is therefore checked for a way out after it, on the model:
+(the default) every solved plan is therefore checked for a way out after it, on the model
+(module ``cbf_braking``: one matrix product while the plan lasts, braking step by step only
+while it is clipped and an obstacle is within reach):
 
 * if following the plan and then braking keeps every predicted position (``rescue_horizon``
   steps) outside every obstacle, the plan is applied as it is (the common case; nothing changes
@@ -50,13 +72,14 @@ a state from which no input keeps it out (bounded inputs cannot brake or swerve 
 * else the slack QP's plan from the current state is applied (fallback ``"soft_barrier"``,
   status "optimal; cannot stop in time") when it enters no obstacle.
 
-The slack QP ("rescue", module ``cbf_rescue``) has the same model, input bounds and barrier over ``rescue_horizon``
-steps, with both barrier conditions soft and exact L1 penalties in two tiers: the decay rate
-h_{i+1} ≥ (1 - θ) h_i - σ_i (1e3 per unit) and staying out h_{i+1} ≥ -ρ, ρ the deepest entry into each obstacle (1e6 per unit). It is
-always feasible; it is linearised first about the plan it starts from followed by braking and then
-about its own plan, up to four rounds (each round keeps or lowers the entry, as a plan is
-feasible for the QP linearised about itself). When every ρ is zero its plan keeps every
-predicted position outside every disc of radius R + margin (the tangents under-estimate h).
+The slack QP ("rescue", module ``cbf_rescue``, built when first needed) has the same model,
+input bounds and barrier over ``rescue_horizon`` steps, both barrier conditions soft with exact
+L1 penalties in two tiers: the decay rate h_{i+1} ≥ (1 - θ) h_i - σ_i (1e3 per unit) and staying
+out h_{i+1} ≥ -ρ, ρ the deepest entry into each obstacle (1e6 per unit). It is always feasible;
+it is linearised first about the plan it starts from followed by braking and then about its own
+plan, up to four rounds (each keeps or lowers the entry, as a plan is feasible for the QP
+linearised about itself). When every ρ is zero its plan keeps every predicted position outside
+every disc of radius R + margin (the tangents under-estimate h).
 
 Fallback. ``act`` never raises on a solver failure (a status other than optimal /
 optimal_inaccurate, an exception from the solver, or a non-finite solution) of both the solve
@@ -89,110 +112,17 @@ until it is feasible again.
 
 from __future__ import annotations
 
+import math
 import time
-from typing import Any, Literal, Sequence
+from typing import Sequence
 
 import numpy as np
-from pydantic import Field, field_validator, model_validator
 
-from chatmpc_core import Action, ComponentError, Controller, LinearModelPlant, ParameterSpec, Params, hookimpl
-from chatmpc_plugins.controllers.cbf_qp import (  # noqa: F401  (_DirectClarabel is patched here by tests)
-    _DEFAULT_SOLVER_OPTIONS,
-    _DirectClarabel,
-    _Problem,
-    _clarabel_settings,
-)
-from chatmpc_plugins.controllers.cbf_rescue import _ENTRY_TOLERANCE, _RESCUE_ITERATIONS, _Rescue
-
-_PAPER_THETA0 = 0.4
-
-
-
-class CbfMpcParams(Params):
-    horizon: int = Field(20, ge=1, le=1000, description="Prediction horizon H in steps.")
-    stage_state_weight: float = Field(
-        1.0, ge=0, description="Weight of |x - x_goal|² on every predicted state x(k+1..k+H)."
-    )
-    stage_input_weight: float = Field(
-        1.0, ge=0, description="Weight of |u|² on every predicted input u(k..k+H-1)."
-    )
-    terminal_weight: float = Field(
-        1000.0, ge=0, description="Extra weight of |x - x_goal|² on the last state x(k+H)."
-    )
-    input_bound: float = Field(
-        1.0, gt=0, description="Bound on every input component, |u_i| ≤ bound."
-    )
-    margin: float = Field(
-        0.05,
-        ge=0,
-        description=(
-            "Clearance (m) added to every obstacle radius in the barrier. The CBF holds at the "
-            "samples only; a straight step of length s between two points outside a disc of "
-            "radius sqrt(R² + s²/4) stays outside the disc of radius R, so 0.05 keeps the "
-            "continuous path out for steps up to 0.46 m (2.3 m/s at Δt = 0.2) when R = 0.5. "
-            "0 is the paper's barrier exactly."
-        ),
-    )
-    theta0: float | dict[str, float] = Field(
-        _PAPER_THETA0,
-        description=(
-            "Initial CBF decay rate θ for every obstacle, or a mapping obstacle name → θ "
-            f"(obstacles it does not name start at {_PAPER_THETA0}, clamped to the bounds)."
-        ),
-    )
-    theta_bounds: tuple[float, float] = Field(
-        (0.01, 1.0),
-        description="Designer bounds (lower, upper) on every θ; 0 < lower ≤ upper ≤ 1.",
-    )
-    solver_options: dict[str, Any] = Field(
-        default_factory=dict,
-        description="Clarabel settings (e.g. max_iter, tol_gap_abs), passed to the solver as is.",
-    )
-    rescue: bool = Field(
-        True,
-        description=(
-            "Check every plan for a way out after it and solve the slack QP when the barrier QP "
-            "is infeasible (see the module's 'Fallback'); false: the bare controller."
-        ),
-    )
-    rescue_horizon: int = Field(
-        20,
-        ge=1,
-        le=200,
-        description=(
-            "Horizon (steps) of the slack QP solved when the barrier QP is infeasible; longer "
-            "than the controller's own so that it sees far enough to brake or swerve."
-        ),
-    )
-    backend: Literal["clarabel", "cvxpy"] = Field(
-        "clarabel",
-        description=(
-            "'clarabel': feed cvxpy's compiled problem data to a persistent Clarabel solver "
-            "(fast); 'cvxpy': call problem.solve every step (reference)."
-        ),
-    )
-
-    @field_validator("theta_bounds")
-    @classmethod
-    def _bounds_in_unit_interval(cls, value: tuple[float, float]) -> tuple[float, float]:
-        lower, upper = value
-        if not 0 < lower <= upper <= 1:
-            raise ValueError(
-                f"theta_bounds must satisfy 0 < lower ≤ upper ≤ 1 (θ = 0 forbids any approach "
-                f"and θ > 1 lets h change sign in one step); got ({lower}, {upper})"
-            )
-        return value
-
-    @model_validator(mode="after")
-    def _theta0_within_bounds(self) -> "CbfMpcParams":
-        lower, upper = self.theta_bounds
-        values = self.theta0.items() if isinstance(self.theta0, dict) else [("theta0", self.theta0)]
-        for name, value in values:
-            if not lower <= value <= upper:
-                raise ValueError(
-                    f"theta0 for {name!r} is {value}, outside theta_bounds [{lower}, {upper}]"
-                )
-        return self
+from chatmpc_core import Action, ComponentError, Controller, LinearModelPlant, ParameterSpec, hookimpl
+from chatmpc_plugins.controllers.cbf_params import _PAPER_THETA0, CbfMpcParams
+from chatmpc_plugins.controllers.cbf_qp import _DirectClarabel, _Problem  # noqa: F401  (patched by tests)
+from chatmpc_plugins.controllers.cbf_rescue import _ENTRY_TOLERANCE
+from chatmpc_plugins.controllers.cbf_solvers import check_options
 
 
 class CbfMpc(Controller):
@@ -218,7 +148,7 @@ class CbfMpc(Controller):
             )
         self.A, self.B = A, B
         # A misspelt setting must stop the run here, not turn every step into a fallback.
-        _clarabel_settings({**_DEFAULT_SOLVER_OPTIONS, **params.solver_options})
+        check_options(params.solver, params.solver_options)
         nx = A.shape[0]
         self.goal_state = np.zeros(nx)
         self.goal_state[:2] = context.environment.goal
@@ -252,8 +182,10 @@ class CbfMpc(Controller):
 
         # Velocity states are those after the position; braking drives them to zero.
         self._brake = np.linalg.pinv(B[2:]) if nx > 2 else np.zeros((B.shape[1], 0))
-        self._qp: _Problem | None = None
-        self._rescue_qp: _Rescue | None = None
+        self._qp = None
+        self._cvxpy: _Problem | None = None
+        self._rescue_qp = None
+        self._braking_check = None
         # Steps whose input came from the slack QP ("soft_barrier").
         self.rescues = 0
         self.compile_count = 0
@@ -262,6 +194,7 @@ class CbfMpc(Controller):
         self._plan_u: np.ndarray | None = None
         self._plan_p: np.ndarray | None = None
         self._since_plan = 0
+        self._ref_index: dict[tuple[int, int], np.ndarray] = {}
 
     # --- Controller -------------------------------------------------------------------------
 
@@ -275,12 +208,21 @@ class CbfMpc(Controller):
     @property
     def problem(self):
         """The cvxpy problem (built on first use, then reused for the whole run)."""
-        return self._ensure_built().problem
+        qp = self._ensure_built()
+        if isinstance(qp, _Problem):
+            return qp.problem
+        if self._cvxpy is None:  # the condensed solvers do without it; built for reference
+            self._cvxpy = _Problem(self.A, self.B, self.goal_state, self._obstacles, self.params, self._theta)
+        return self._cvxpy.problem
 
     @property
     def backend(self) -> str:
-        """Which path solves the QP: 'clarabel' (direct) or 'cvxpy' (problem.solve)."""
-        return "clarabel" if self._ensure_built().direct is not None else "cvxpy"
+        """Which path solves the QP: the solver fed directly ('daqp', 'osqp', 'clarabel'), or
+        'cvxpy' (problem.solve)."""
+        qp = self._ensure_built()
+        if not isinstance(qp, _Problem):
+            return self.params.solver
+        return "clarabel" if qp.direct is not None else "cvxpy"
 
     def set_theta(self, theta, x) -> None:
         index = {s.name: i for i, s in enumerate(self._specs)}
@@ -308,7 +250,9 @@ class CbfMpc(Controller):
     def reset(self, x0) -> None:
         qp = self._ensure_built()
         self._forget_plan()
-        if qp.direct is not None:
+        if not isinstance(qp, _Problem):
+            qp.prime()  # a fresh workspace: no warm start from the last episode
+        elif qp.direct is not None:
             # Clarabel keeps the scaling of the problem it was created with: create it afresh
             # from the same problem (x0, θ0, no plan) every episode, so an episode's numbers never
             # depend on what was solved before it.
@@ -319,7 +263,7 @@ class CbfMpc(Controller):
 
     def act(self, x) -> Action:
         start = time.perf_counter()
-        qp = self._ensure_built()
+        qp = self._qp if self._qp is not None else self._ensure_built()
         x = np.asarray(x, dtype=float)
         shift = self._since_plan + 1
         reference = self._reference(shift)
@@ -331,7 +275,8 @@ class CbfMpc(Controller):
             self.relinearisations += 1
 
         if U is not None:
-            if not self.params.rescue or self._can_stop(x, U.T):
+            exact = E if qp.exact_states else None  # the condensed QP's plan: the model's rollout
+            if not self.params.rescue or self._braking().can_stop(x, U.T, exact):
                 return self._adopt(U, E, x, start, None, status)
             # Braking after the plan would not do: is there still a way out from where its
             # first input leads? Then that input is safe to take.
@@ -374,73 +319,55 @@ class CbfMpc(Controller):
 
     def _adopt(self, U, E, x, start, fallback, status) -> Action:
         """Follow a freshly solved plan: keep it for the shifted-plan fallback, apply u_0."""
-        plan_p = np.vstack([x[:2], E[:2].T])
+        plan_p = np.concatenate((x[None, :2], E[:2].T))
         self._plan_u, self._plan_p, self._since_plan = U.T.copy(), plan_p, 0
-        u = np.clip(U[:, 0], -self.params.input_bound, self.params.input_bound)
+        bound = self.params.input_bound
+        u = np.minimum(np.maximum(U[:, 0], -bound), bound)
         return Action(u, self._ms(start), fallback, status, plan_p.copy())
 
-    def _rescue_problem(self) -> _Rescue:
-        if self._rescue_qp is None:
-            qp = self._qp
-            self._rescue_qp = _Rescue(
-                self.A, self.B, self.goal_state, qp.centers, qp.radii, self.params
-            )
-        return self._rescue_qp
+    def _braking(self):
+        """The braking-room check (module ``cbf_braking``), built on first use."""
+        if self._braking_check is None:
+            from chatmpc_plugins.controllers.cbf_braking import _Braking
 
-    def _can_stop(self, x: np.ndarray, inputs: np.ndarray) -> bool:
-        """Whether following ``inputs`` from x and then braking keeps every position outside
-        every obstacle (with its margin) for ``rescue_horizon`` steps, on the exact model."""
-        if not self._obstacles:
-            return True
-        rescue = self._rescue_problem()
-        p = rescue.rollout(x, inputs)
-        d2 = ((p[:, None, :] - rescue.centers[None, :, :]) ** 2).sum(axis=2)
-        return bool(np.all(d2 >= rescue.radii[None, :] ** 2))
+            qp = self._ensure_built()
+            self._braking_check = _Braking(
+                self.A, self.B, qp.centers, qp.radii, self.params.rescue_horizon, self.params.input_bound
+            )
+        return self._braking_check
 
     def _rescue(self, x: np.ndarray, inputs: np.ndarray | None):
-        """(U, E, largest entry) of the slack QP, or None when it cannot be solved.
+        """(U, E, largest entry) of the slack QP, or None when it cannot be solved; linearised
+        first about where the robot goes if it follows ``inputs`` and then brakes."""
+        if self._rescue_qp is None:
+            from chatmpc_plugins.controllers.cbf_rescue import _Rescue
 
-        Sequential convex programming: linearised first about where the robot goes if it
-        follows the rest of its last plan and then brakes, then about its own last plan, up to
-        ``_RESCUE_ITERATIONS`` times. A plan is feasible for the QP linearised about itself with
-        no more slack (the tangent at p̄ equals h(p̄)), so every round keeps or lowers the entry;
-        it stops once no obstacle is entered.
-        """
-        rescue = self._rescue_problem()
-        reference = rescue.rollout(x, np.zeros((0, self.B.shape[1])) if inputs is None else inputs)
-        best = None
-        for _ in range(_RESCUE_ITERATIONS):
-            try:
-                found = rescue.solve(x, self._theta, reference)
-            except Exception:  # noqa: BLE001 - the loop must go on whatever the solver does
-                found = None
-            if found is None:
-                break
-            if best is None or found[2] < best[2]:
-                best = found
-            if found[2] <= _ENTRY_TOLERANCE:
-                break
-            reference = found[1][:2].T
+            qp = self._ensure_built()
+            self._rescue_qp = _Rescue(self.A, self.B, self.goal_state, qp.centers, qp.radii, self.params)
+        best = self._rescue_qp.best(x, self._theta, self._braking().positions(x, inputs))
         if best is not None:
             self.rescues += 1
         return best
 
     @staticmethod
-    def _solve(qp: _Problem, x: np.ndarray, reference: np.ndarray | None):
+    def _solve(qp, x: np.ndarray, reference: np.ndarray | None):
         qp.load(x, reference)
         try:
             status, U, E = qp.solve()
         except Exception as exc:  # noqa: BLE001 - the loop must go on whatever the solver does
             return f"solver_error ({type(exc).__name__})", None, None
-        if U is not None and not (np.all(np.isfinite(U)) and np.all(np.isfinite(E))):
+        # A sum is finite only if every entry is (NaN and ±inf propagate; overflow is no plan).
+        if U is not None and not math.isfinite(U.sum() + E.sum()):
             return "solver_error (non-finite solution)", None, None
         return status, U, E
 
-    def _ensure_built(self) -> _Problem:
+    def _ensure_built(self):
         if self._qp is None:
-            self._qp = _Problem(
-                self.A, self.B, self.goal_state, self._obstacles, self.params, self._theta
-            )
+            args = (self.A, self.B, self.goal_state, self._obstacles, self.params, self._theta)
+            from chatmpc_plugins.controllers.cbf_condensed import _Condensed
+
+            condensed = self.params.backend == "direct" and self.params.solver != "clarabel"
+            self._qp = _Condensed(*args) if condensed else _Problem(*args)
             self.compile_count += 1
         return self._qp
 
@@ -453,7 +380,11 @@ class CbfMpc(Controller):
         if self._plan_p is None:
             return None
         last = len(self._plan_p) - 1
-        return self._plan_p[np.minimum(np.arange(1, self.params.horizon + 1) + shift, last)]
+        index = self._ref_index.get((shift, last))
+        if index is None:
+            index = np.minimum(np.arange(1, self.params.horizon + 1) + shift, last)
+            self._ref_index[(shift, last)] = index
+        return self._plan_p[index]
 
     @staticmethod
     def _ms(start: float) -> float:

@@ -1,5 +1,8 @@
 """The CBF-MPC barrier QP, compiled once, and the fast path that feeds it to Clarabel.
 
+``problem.solve`` (``backend: cvxpy``) uses the controller's ``solver``; the direct path here is
+Clarabel's (``cbf_condensed`` is DAQP's and OSQP's).
+
 Used by :mod:`chatmpc_plugins.controllers.cbf_mpc` (the controller and its documentation).
 """
 
@@ -11,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from chatmpc_core import ComponentError
+from chatmpc_plugins.controllers.cbf_solvers import cvxpy_options
 
 if TYPE_CHECKING:
     from chatmpc_plugins.controllers.cbf_mpc import CbfMpcParams
@@ -115,14 +119,16 @@ class _Problem:
         objective = objective + params.stage_input_weight * cp.sum_squares(self.U)
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
 
-        self.solver_options = {**_DEFAULT_SOLVER_OPTIONS, **params.solver_options}
+        self.solver = params.solver
+        self.exact_states = False  # the solver's states meet the model to its tolerance only
+        self.solver_options = cvxpy_options(params.solver, params.solver_options)
         self.values: dict[int, np.ndarray] = {}
         self.set_theta(theta)
         # cvxpy needs values to compile; the first act overwrites them.
         self.load(goal_state + 1.0, None)
         self.sync()
         self.direct = None
-        if params.backend == "clarabel":
+        if params.backend == "direct" and params.solver == "clarabel":
             self.direct = _DirectClarabel.build(self)
 
     def set_theta(self, theta: np.ndarray) -> None:
@@ -163,7 +169,7 @@ class _Problem:
         import cvxpy as cp
 
         self.sync()
-        self.problem.solve(solver=cp.CLARABEL, **self.solver_options)
+        self.problem.solve(solver=getattr(cp, self.solver.upper()), **self.solver_options)
         status = self.problem.status
         if status not in _SUCCESS or self.U.value is None:
             return status, None, None

@@ -47,7 +47,7 @@ class _Rescue:
 
         nx, nu = B.shape
         n, H = len(radii), params.rescue_horizon
-        self.A, self.B, self.H, self.n = A, B, H, n
+        self.H, self.n = H, n
         self.goal_state, self.centers, self.radii = goal_state, centers, radii
         self.bound = params.input_bound
         self.e0 = cp.Parameter(nx, name="e0")
@@ -80,21 +80,33 @@ class _Rescue:
             + _ENTRY_PENALTY * cp.sum(self.entry)
         )
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
-        self.solver_options = {**_DEFAULT_SOLVER_OPTIONS, **params.solver_options}
-        # Velocity states are those after the position; braking drives them to zero.
-        self._brake = np.linalg.pinv(B[2:]) if nx > 2 else np.zeros((nu, 0))
+        # The controller's solver_options are Clarabel settings only when its solver is Clarabel.
+        own = params.solver_options if params.solver == "clarabel" else {}
+        self.solver_options = {**_DEFAULT_SOLVER_OPTIONS, **own}
 
-    def rollout(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """Positions (H, 2) of x(1..H) under ``inputs`` (then braking once they run out)."""
-        out = np.empty((self.H, 2))
-        for i in range(self.H):
-            if i < len(inputs):
-                u = inputs[i]
-            else:
-                u = np.clip(-self._brake @ (self.A[2:] @ x), -self.bound, self.bound)
-            x = self.A @ x + self.B @ u
-            out[i] = x[:2]
-        return out
+    def best(self, x: np.ndarray, theta: np.ndarray, reference: np.ndarray):
+        """(U, E, largest entry) of the plan that enters least, or None when no round solved.
+
+        Sequential convex programming: linearised first about ``reference`` (where the robot
+        goes if it follows the rest of its last plan and then brakes), then about its own last
+        plan, up to ``_RESCUE_ITERATIONS`` times. A plan is feasible for the QP linearised about
+        itself with no more slack (the tangent at p̄ equals h(p̄)), so every round keeps or lowers
+        the entry; it stops once no obstacle is entered.
+        """
+        best = None
+        for _ in range(_RESCUE_ITERATIONS):
+            try:
+                found = self.solve(x, theta, reference)
+            except Exception:  # noqa: BLE001 - the loop must go on whatever the solver does
+                found = None
+            if found is None:
+                break
+            if best is None or found[2] < best[2]:
+                best = found
+            if found[2] <= _ENTRY_TOLERANCE:
+                break
+            reference = found[1][:2].T
+        return best
 
     def solve(self, x: np.ndarray, theta: np.ndarray, reference: np.ndarray):
         """(U (nu, H), predicted states (nx, H), largest entry) linearised about ``reference``

@@ -106,7 +106,8 @@ def test_every_params_model_refuses_non_finite_floats(registry):
 
 
 def test_solver_options_still_reach_clarabel():
-    code, out = cli("validate", NAV, "--set", "controller.solver_options={max_iter: 50, time_limit: .inf}")
+    code, out = cli("validate", NAV, "--set", "controller.solver=clarabel",
+                    "--set", "controller.solver_options={max_iter: 50, time_limit: .inf}")
     assert code == 0, out
 
 

@@ -168,7 +168,7 @@ def test_workers_end_when_the_sweep_is_killed(tmp_path):
 
 
 def test_an_episode_of_cbf_mpc_does_not_depend_on_what_ran_before():
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     def episode(exp, theta, steps=25):
         x = exp.plant.reset()
@@ -182,7 +182,7 @@ def test_an_episode_of_cbf_mpc_does_not_depend_on_what_ran_before():
         return out
 
     used = load_experiment(CONFIGS / "navigation_env_a.yaml")
-    assert used.controller.backend == "clarabel"
+    assert used.controller.backend == "daqp"
     names = list(used.interpreter.theta)
     episode(used, dict.fromkeys(names, 0.9))  # another θ first: the solver has seen other problems
     theta = dict(zip(names, (0.07, 0.3)))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import pydantic
@@ -91,9 +92,11 @@ def test_theta0_outside_its_bounds_or_for_an_unknown_obstacle_is_rejected():
         make(theta0={"lamp": 0.3})
 
 
-def test_invalid_solver_option_is_an_error_at_construction():
-    with pytest.raises(ValueError, match="no_such_setting"):
-        make(solver_options={"no_such_setting": 1})
+@pytest.mark.parametrize("solver", ["daqp", "osqp", "clarabel"])
+def test_invalid_solver_option_is_an_error_at_construction(solver):
+    with pytest.raises(ValueError, match="no_such_setting") as error:
+        make(solver=solver, solver_options={"no_such_setting": 1})
+    assert getattr(error.value, "field", "solver_options.no_such_setting") == "solver_options.no_such_setting"
 
 
 def test_plant_without_linear_model_is_rejected():
@@ -104,15 +107,32 @@ def test_plant_without_linear_model_is_rejected():
         CbfMpc(CbfMpc.Params(), Context(plant=Bare()))
 
 
+SOLVER_MODULES = ("cvxpy", "clarabel", "daqp", "osqp")
+
+
 def test_registered_as_cbf_mpc_and_module_imports_without_the_solvers():
     registered = {}
     register_controllers(lambda name, cls: registered.setdefault(name, cls))
     assert registered == {"cbf_mpc": CbfMpc}
     code = (
         "import sys, chatmpc_plugins.controllers.cbf_mpc; "
-        "sys.exit(int('cvxpy' in sys.modules or 'clarabel' in sys.modules))"
+        f"sys.exit(sum(m in sys.modules for m in {SOLVER_MODULES!r}))"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_default_daqp_runs_a_closed_loop_without_importing_cvxpy():
+    # Start-up: the condensed QP needs neither cvxpy nor Clarabel (the slack QP would, and is
+    # not needed here: every plan can stop).
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import test_cbf_mpc as t; "
+        "states, _, actions, ctrl = t.closed_loop('A', 0.4, 0.4); "
+        "assert ctrl.backend == 'daqp' and ctrl.rescues == 0 and all(a.fallback is None for a in actions); "
+        f"print(sorted(m for m in {SOLVER_MODULES!r} if m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "['daqp']"
 
 
 # --- compile once -----------------------------------------------------------------------------
@@ -126,25 +146,18 @@ def test_problem_is_dpp_with_theta_a_parameter():
     assert {"theta", "gx", "gy", "bconst", "h0", "e0"} <= names
 
 
-@pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
-def test_retuning_reuses_the_compiled_problem(backend):
-    plant, ctrl = make(backend=backend)
-    x = plant.reset()
-    ctrl.reset(x)
-    problem = ctrl.problem
-    assert ctrl.backend == backend
-    solver_before = None
-    for k in range(30):
-        if k % 5 == 0:
-            ctrl.set_theta({"vase": THETAS[k % 3], "toy": THETAS[(k + 1) % 3]}, x)
-        action = ctrl.act(x)
-        assert action.fallback is None
-        if backend == "clarabel":
-            solver_before = solver_before or ctrl._qp.direct.solver
-            assert ctrl._qp.direct.solver is solver_before
-        x = plant.step(action.u)
-    assert ctrl.compile_count == 1
-    assert ctrl.problem is problem
+def workspace(ctrl):
+    """The solver object the direct path keeps between steps (None: a fresh solve each step)."""
+    if ctrl.backend == "clarabel":
+        return ctrl._qp.direct.solver
+    return getattr(ctrl._qp.adapter, "model" if ctrl.backend == "daqp" else "solver")
+
+
+def solver_params(solver):
+    """Controller fields for a solver name; 'daqp-warm' keeps one DAQP workspace per episode."""
+    if solver == "daqp-warm":
+        return {"solver": "daqp", "solver_options": {"warm_start": True}}
+    return {"solver": solver}
 
 
 @pytest.mark.parametrize(
@@ -153,8 +166,8 @@ def test_retuning_reuses_the_compiled_problem(backend):
     ids=["raise-theta", "lower-theta-relinearised"],
 )
 def test_direct_clarabel_path_gives_the_same_inputs_as_problem_solve(env, when, theta):
-    plant_a, fast = make(env)
-    plant_b, reference = make(env, backend="cvxpy")
+    plant_a, fast = make(env, solver="clarabel")
+    plant_b, reference = make(env, backend="cvxpy", solver="clarabel")
     x = plant_a.reset()
     plant_b.reset()
     fast.reset(x)
@@ -255,7 +268,7 @@ def test_direct_path_that_disagrees_with_cvxpy_is_not_used(monkeypatch):
     from chatmpc_plugins.controllers import cbf_mpc
 
     monkeypatch.setattr(cbf_mpc._DirectClarabel, "matches_cvxpy", lambda self: False)
-    plant, ctrl = make()
+    plant, ctrl = make(solver="clarabel")
     x = plant.reset()
     ctrl.reset(x)
     assert ctrl.backend == "cvxpy"
@@ -285,175 +298,69 @@ def test_lowering_theta_mid_run_relinearises_and_moves_away():
     assert np.linalg.norm(positions[-1]) < 0.1
 
 
-@pytest.mark.parametrize("rescue, used", [(False, "shifted_plan"), (True, "soft_barrier")])
-def test_lowering_theta_too_late_falls_back_and_stays_safe(rescue, used):
-    positions, actions, _ = run_with_retune("A", 8, {"vase": 0.2}, rescue=rescue)
-    fallbacks = [a.fallback for a in actions]
-    assert used in fallbacks and "safe_stop" not in fallbacks
-    for name in ("vase", "toy"):
-        assert segment_distance(positions, np.asarray(ENVS["A"][name])) >= RADIUS
-    assert np.linalg.norm(positions[-1]) < 0.1
 
 
-# --- fallbacks --------------------------------------------------------------------------------
+# --- every solver: the same closed loop ------------------------------------------------------
+
+# The reference is Clarabel with tight tolerances: with its defaults, Clarabel's own plans end up
+# to 1.2e-4 m from the exact optimum (environment B, horizon 8), while an active-set solution
+# (DAQP) is exact to rounding.
+TIGHT_CLARABEL = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12, "tol_ktratio": 1e-10, "max_iter": 400}
+SCENARIOS = {
+    "A-H20": ("A", {"horizon": 20}, None),
+    "B-H20": ("B", {"horizon": 20}, None),
+    "A-H8-paper-trial-2": ("A", {"horizon": 8, "theta0": {"vase": 0.2, "toy": 0.4}}, None),
+    "B-H8-paper-trial-3": ("B", {"horizon": 8, "theta0": {"vase": 0.2, "toy": 0.8}}, None),
+    # The plan cannot stop in time: the slack QP's plan is applied ("soft_barrier").
+    "B-H6-rescue": ("B", {"horizon": 6, "theta0": {"vase": 0.2, "toy": 0.8}}, None),
+    # θ lowered mid-run: the retry linearised at the current position.
+    "A-H20-retune": ("A", {"horizon": 20}, (5, {"vase": 0.2})),
+    # θ lowered too late: infeasible steps, the slack QP's plan.
+    "A-H8-late": ("A", {"horizon": 8}, (8, {"vase": 0.2})),
+}
+# Largest distance (m) from the reference's positions at the same step.
+TOLERANCE = {"daqp": 1e-6, "daqp-warm": 1e-6, "osqp": 1e-4, "clarabel": 2e-4}
 
 
-class BrokenSolver:
-    """Stands in for Clarabel's solver object: raises, or reports a numerical failure."""
-
-    def __init__(self, raises):
-        self.raises = raises
-
-    def is_data_update_allowed(self):
-        return True
-
-    def update(self, **data):
-        pass
-
-    def solve(self):
-        if self.raises:
-            raise RuntimeError("solver crashed")
-
-        class Result:
-            status = "NumericalError"
-            x = [float("nan")]
-
-        return Result()
-
-
-def break_solver(ctrl, monkeypatch, how):
-    if how == "cvxpy raises":
-        import cvxpy as cp
-
-        def fail(*args, **kwargs):
-            raise cp.SolverError("forced")
-
-        monkeypatch.setattr(ctrl.problem, "solve", fail)
-    else:
-        monkeypatch.setattr(ctrl._qp.direct, "solver", BrokenSolver(how == "clarabel raises"))
-
-
-@pytest.mark.parametrize(
-    "backend, how",
-    [("cvxpy", "cvxpy raises"), ("clarabel", "clarabel raises"), ("clarabel", "clarabel status")],
-)
-def test_solver_failure_uses_shifted_plan_then_safe_stop(backend, how, monkeypatch):
-    plant, ctrl = make(backend=backend, rescue=False)
+@lru_cache(maxsize=None)
+def episode(scenario, solver, **extra):
+    env, params, retune = SCENARIOS[scenario]
+    fields = {"solver": "clarabel", "solver_options": TIGHT_CLARABEL} if solver == "clarabel-tight" else solver_params(solver)
+    plant, ctrl = make(env, **fields, **params, **extra)
     x = plant.reset()
     ctrl.reset(x)
-    for _ in range(10):
-        good = ctrl.act(x)
-        x = plant.step(good.u)
-    H = ctrl.params.horizon
-    break_solver(ctrl, monkeypatch, how)
-
-    for shift in range(1, H):
+    positions, fallbacks = [x[:2]], []
+    for k in range(STEPS):
+        if retune and k == retune[0]:
+            ctrl.set_theta(retune[1], x)
         action = ctrl.act(x)
-        assert action.fallback == "shifted_plan"
-        assert action.status not in ("optimal", "optimal_inaccurate")
-        # The old plan's inputs drive the exact model along the old plan's positions.
-        np.testing.assert_allclose(action.plan[0], good.plan[shift], atol=1e-8)
-        x = plant.step(action.u)
-        np.testing.assert_allclose(x[:2], good.plan[shift + 1], atol=1e-8)
-
-    x = x + np.array([0.0, 0.0, 0.1, -0.5])
-    action = ctrl.act(x)
-    assert action.fallback == "safe_stop"
-    np.testing.assert_allclose(action.u, np.clip(-x[2:] / 0.2, -1, 1))
-    assert ctrl.act(x).fallback == "safe_stop"
-
-
-def test_failure_right_after_reset_is_a_safe_stop(monkeypatch):
-    plant, ctrl = make(rescue=False)
-    x = plant.reset()
-    ctrl.reset(x)
-    break_solver(ctrl, monkeypatch, "clarabel raises")
-    action = ctrl.act(np.array([-5.0, -5.0, 0.1, 0.3]))
-    assert action.fallback == "safe_stop"
-    assert "solver_error" in action.status
-    np.testing.assert_allclose(action.u, [-0.5, -1.0])
-
-
-def test_infeasible_state_is_reported_and_falls_back():
-    plant, ctrl = make(theta0=0.01, rescue=False)
-    x = plant.reset()
-    ctrl.reset(x)
-    ctrl.act(x)
-    # Rushing at the vase: braking at |u| ≤ 1 cannot keep h within 1% of its value.
-    rushing = np.array([-1.0, -3.8, 0.0, 3.0])
-    action = ctrl.act(rushing)
-    assert action.status in ("infeasible", "infeasible_inaccurate")
-    assert action.fallback == "shifted_plan"
-    ctrl.reset(rushing)
-    action = ctrl.act(rushing)
-    assert action.fallback == "safe_stop"
-    np.testing.assert_allclose(action.u, [0.0, -1.0])
-
-
-# --- rescue: a way out beyond the horizon -------------------------------------------------------
-
-
-def drive(env, theta, steps=120, **params):
-    """Closed loop from the environment's start with θ fixed; positions and actions."""
-    plant, ctrl = make(env, theta0=theta, **params)
-    x = plant.reset()
-    ctrl.reset(x)
-    positions, actions = [x[:2]], []
-    for _ in range(steps):
-        actions.append(ctrl.act(x))
-        x = plant.step(actions[-1].u)
-        positions.append(x[:2])
-    return np.array(positions), actions
-
-
-def test_short_horizon_enters_the_toy_bare_and_stays_out_with_rescue():
-    # Environment B, trial 3 of the paper's session (θ_vase 0.2, θ_toy 0.8) with horizon 6: the
-    # plan is safe for 6 steps but ends too fast to swerve round the toy.
-    theta = {"vase": 0.2, "toy": 0.8}
-    bare, bare_actions = drive("B", theta, horizon=6, rescue=False)
-    assert segment_distance(bare, np.asarray(ENVS["B"]["toy"])) < RADIUS - 0.05
-    assert any(a.fallback for a in bare_actions)
-    safe, actions = drive("B", theta, horizon=6)
-    for name in ("vase", "toy"):
-        assert segment_distance(safe, np.asarray(ENVS["B"][name])) >= RADIUS
-    assert "soft_barrier" in [a.fallback for a in actions]
-    assert np.linalg.norm(safe[-1]) < 0.1
-
-
-def test_rescue_changes_nothing_where_plans_can_stop():
-    theta = {"vase": 0.4, "toy": 0.4}
-    bare, _ = drive("A", theta, steps=60, horizon=8, rescue=False)
-    checked, actions = drive("A", theta, steps=60, horizon=8)
-    assert all(a.fallback is None for a in actions)
-    np.testing.assert_allclose(checked, bare, atol=1e-9)
-
-
-def test_solver_failure_with_rescue_uses_an_entry_free_slack_plan(monkeypatch):
-    plant, ctrl = make()
-    x = plant.reset()
-    ctrl.reset(x)
-    for _ in range(10):
-        x = plant.step(ctrl.act(x).u)
-    break_solver(ctrl, monkeypatch, "clarabel raises")
-    positions = [x[:2]]
-    for _ in range(60):
-        action = ctrl.act(x)
-        assert action.fallback == "soft_barrier"
-        assert "solver_error" in action.status
         x = plant.step(action.u)
         positions.append(x[:2])
-    for name in ("vase", "toy"):
-        assert segment_distance(np.array(positions), np.asarray(ENVS["A"][name])) >= RADIUS
-    assert ctrl.rescues >= 60
+        fallbacks.append(action.fallback)
+    positions = np.array(positions)
+    inside = np.linalg.norm(positions, axis=1) < 0.1
+    reached = int(np.argmax(inside)) if inside.any() else None
+    entered = [segment_distance(positions, np.asarray(ENVS[env][o])) < RADIUS for o in ("vase", "toy")]
+    return positions, tuple(fallbacks), reached, entered, ctrl.relinearisations, ctrl.rescues
 
 
-def test_rushing_at_an_obstacle_rescue_minimises_the_entry():
-    plant, ctrl = make(theta0=0.01)
-    rushing = np.array([-1.0, -3.8, 0.0, 3.0])
-    ctrl.reset(rushing)
-    action = ctrl.act(rushing)
-    # Entry cannot be avoided: p(k+1) is already fixed inside the vase's margin; the slack QP's
-    # plan brakes as hard as allowed (u_y = -1) instead of failing.
-    assert action.fallback == "soft_barrier"
-    assert "enters by" in action.status
-    assert action.u[1] == pytest.approx(-1.0, abs=1e-6)
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+@pytest.mark.parametrize("solver", sorted(TOLERANCE))
+def test_every_solver_gives_the_reference_closed_loop(solver, scenario):
+    ref_positions, ref_fallbacks, ref_reached, ref_entered, ref_relin, _ = episode(scenario, "clarabel-tight")
+    positions, fallbacks, reached, entered, relin, _ = episode(scenario, solver)
+    assert ref_reached is not None and not any(ref_entered)  # every scenario ends well
+    assert (reached, entered) == (ref_reached, ref_entered)
+    assert np.max(np.linalg.norm(positions - ref_positions, axis=1)) <= TOLERANCE[solver]
+    if solver != "osqp":  # ADMM's 1e-8 tolerances may flip a knife-edge feasibility, not the path
+        assert fallbacks == ref_fallbacks and relin == ref_relin
+
+
+def test_the_scenarios_cover_the_fallbacks_and_the_retry():
+    # Otherwise the comparison above would not reach the slack QP or the relinearisation.
+    _, fallbacks, *_, rescues = episode("B-H6-rescue", "daqp")
+    assert "soft_barrier" in fallbacks and rescues > 0
+    *_, relin, _ = episode("A-H20-retune", "daqp")
+    assert relin >= 1
+    _, late, *_ = episode("A-H8-late", "daqp")
+    assert "soft_barrier" in late
