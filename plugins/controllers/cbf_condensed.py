@@ -29,7 +29,7 @@ from chatmpc_plugins.controllers.cbf_solvers import ADAPTERS
 
 
 if TYPE_CHECKING:
-    from chatmpc_plugins.controllers.cbf_mpc import CbfMpcParams
+    from chatmpc_plugins.controllers.cbf_params import CbfMpcParams
 
 
 def prediction(A: np.ndarray, B: np.ndarray, H: int, drift: np.ndarray):

@@ -8,16 +8,14 @@ Used by :mod:`chatmpc_plugins.controllers.cbf_mpc` (the controller and its docum
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from chatmpc_core import ComponentError
 from chatmpc_plugins.controllers.cbf_solvers import cvxpy_options
 
 if TYPE_CHECKING:
-    from chatmpc_plugins.controllers.cbf_mpc import CbfMpcParams
+    from chatmpc_plugins.controllers.cbf_params import CbfMpcParams
 
 _SUCCESS = ("optimal", "optimal_inaccurate")
 # Clarabel's status names in cvxpy's vocabulary, so both backends report the same words.
@@ -33,24 +31,7 @@ _CLARABEL_STATUS = {
 }
 # Settings that differ from Clarabel's defaults: a controller must not print every step, and a
 # QP of a few hundred variables solves faster on one thread than it spends starting more.
-_DEFAULT_SOLVER_OPTIONS = {"verbose": False, "max_threads": 1}
-
-
-def _clarabel_settings(options: dict[str, Any]):
-    import clarabel
-
-    settings = clarabel.DefaultSettings()
-    for key, value in options.items():
-        default = getattr(settings, key, None)
-        if isinstance(value, float) and not (math.isfinite(value) or (key == "time_limit" and value > 0)):
-            raise ComponentError(f"must be a finite number, got {value}", f"solver_options.{key}")
-        if isinstance(value, int) and not isinstance(value, bool) and isinstance(default, int) and value < 0:
-            raise ComponentError(f"must be 0 or more, got {value}", f"solver_options.{key}")
-        try:
-            setattr(settings, key, value)
-        except (AttributeError, TypeError, ValueError, OverflowError) as exc:
-            raise ComponentError(f"invalid Clarabel setting {value!r}: {exc}", f"solver_options.{key}") from None
-    return settings
+from chatmpc_plugins.controllers.cbf_solvers import _DEFAULT_SOLVER_OPTIONS, _clarabel_settings  # noqa: F401 - used by cbf_rescue too
 
 
 def _to_status(raw: Any) -> str:

@@ -12,7 +12,7 @@ import numpy as np
 from chatmpc_plugins.controllers.cbf_qp import _DEFAULT_SOLVER_OPTIONS, _SUCCESS, barrier
 
 if TYPE_CHECKING:
-    from chatmpc_plugins.controllers.cbf_mpc import CbfMpcParams
+    from chatmpc_plugins.controllers.cbf_params import CbfMpcParams
 
 # The rescue QP's exact penalties (per m² of barrier value): a decay-rate violation is tolerated
 # before any entry; both dominate the goal-tracking cost near an obstacle.

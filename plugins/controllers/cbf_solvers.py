@@ -44,6 +44,26 @@ _OSQP_STATUS = {
 }
 
 
+_DEFAULT_SOLVER_OPTIONS = {"verbose": False, "max_threads": 1}
+
+
+def _clarabel_settings(options: dict[str, Any]):
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    for key, value in options.items():
+        default = getattr(settings, key, None)
+        if isinstance(value, float) and not (math.isfinite(value) or (key == "time_limit" and value > 0)):
+            raise ComponentError(f"must be a finite number, got {value}", f"solver_options.{key}")
+        if isinstance(value, int) and not isinstance(value, bool) and isinstance(default, int) and value < 0:
+            raise ComponentError(f"must be 0 or more, got {value}", f"solver_options.{key}")
+        try:
+            setattr(settings, key, value)
+        except (AttributeError, TypeError, ValueError, OverflowError) as exc:
+            raise ComponentError(f"invalid Clarabel setting {value!r}: {exc}", f"solver_options.{key}") from None
+    return settings
+
+
 def _number(key: str, value: Any, solver: str) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ComponentError(f"{solver} setting {key!r} must be a number, got {value!r}", f"solver_options.{key}")
@@ -242,7 +262,6 @@ def check_options(solver: str, options: dict[str, Any]) -> None:
     elif solver == "osqp":
         osqp_settings(options)
     else:
-        from chatmpc_plugins.controllers.cbf_qp import _DEFAULT_SOLVER_OPTIONS, _clarabel_settings
 
         _clarabel_settings({**_DEFAULT_SOLVER_OPTIONS, **options})
 
@@ -253,6 +272,5 @@ def cvxpy_options(solver: str, options: dict[str, Any]) -> dict[str, Any]:
         return {**{k: v for k, v in _OSQP_DEFAULTS.items() if k != "warm_starting"}, **options}
     if solver == "daqp":
         return daqp_settings(options)[0]
-    from chatmpc_plugins.controllers.cbf_qp import _DEFAULT_SOLVER_OPTIONS
 
     return {**_DEFAULT_SOLVER_OPTIONS, **options}
