@@ -66,8 +66,8 @@ def closed_loop(horizon: int, steps: int, solver: str, capture: bool):
         fallbacks += action.fallback is not None
         if capture:
             qp = ctrl._qp
-            q, G, lower, _ = qp.data()  # the data of the step's last solve
-            qps.append((q, G.copy(), lower, qp.e0 + qp.goal_state, qp.reference, ctrl._theta.copy()))
+            q, G, lower, _ = qp.data()  # the data of the step's last solve (the QP's buffers)
+            qps.append((q.copy(), G.copy(), lower.copy(), qp.e0 + qp.goal_state, qp.reference, ctrl._theta.copy()))
         x = plant.step(action.u)
     return np.array(times), np.array(inputs), qps, fallbacks, ctrl
 

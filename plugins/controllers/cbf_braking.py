@@ -31,6 +31,7 @@ class _Braking:
         Phi, Gam, _ = prediction(A, B, horizon, np.zeros(nx))
         self._states = np.hstack([Phi, Gam])  # [x(1); ...; x(H)] from [x(0); u(0); ...; u(H-1)]
         self._by_length: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._tails: dict[int, np.ndarray] = {}
         brake = np.linalg.pinv(B[2:]) if nx > 2 else np.zeros((nu, 0))
         self.K = brake @ A[2:]
         closed = A - B @ self.K
@@ -110,10 +111,17 @@ class _Braking:
         rest = self.H - length
         if not rest:
             return True
-        if np.abs(self._brake_inputs[: rest * self.nu] @ last).max() <= self.bound:
+        tail = self._tails.get(rest)
+        if tail is None:  # braking inputs, their positions and the free drift: one product
+            tail = self._tails[rest] = np.ascontiguousarray(np.vstack(
+                [self._brake_inputs[: rest * self.nu], self._brake_positions[: 2 * rest], self._drift[: 2 * rest]]
+            ))
+        out = tail @ last
+        k = rest * self.nu
+        if np.abs(out[:k]).max() <= self.bound:
             # Braking is never clipped (the robot is slow enough): the tail is linear.
-            return self.outside((self._brake_positions[: 2 * rest] @ last).reshape(rest, 2))
-        drift = (self._drift[: 2 * rest] @ last).reshape(rest, 1, 2)
+            return self.outside(out[k : k + 2 * rest].reshape(rest, 2))
+        drift = out[k + 2 * rest :].reshape(rest, 1, 2)
         gap = np.sqrt(((drift - self.centers[None]) ** 2).sum(axis=2)) - self._reach[:rest, None]
         if (gap > self.radii).all():
             return True  # no input within the bound reaches an obstacle during the tail

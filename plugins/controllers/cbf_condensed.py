@@ -53,11 +53,15 @@ def prediction(A: np.ndarray, B: np.ndarray, H: int, drift: np.ndarray):
 class _Condensed:
     """The barrier QP in u alone; same interface as ``cbf_qp._Problem`` for the controller.
 
-    The data are built with as few array operations as possible (a step is a few dozen
-    microseconds). With goal-relative reference points r_i, centres c_o and free positions
-    f_i (where x(i) goes with u = 0), the tangent of h_o about r_i at a position p is
-    2 r_i·p - 2 c_o·p + |c_o|² - R_o² - |r_i|², so each step needs the products r_i·Γ_i (Γ_i: the
-    position rows of step i) once for all obstacles; c_o·Γ_i is fixed for the run.
+    A step is a few dozen microseconds, so everything that depends only on the model, the
+    weights, the bounds and θ is built beforehand, and a step is a dozen array operations into
+    preallocated buffers. With goal-relative reference points r_i, centres c_o and free positions
+    f_i (where x(i) goes with u = 0), the tangent of h_o about r_i at f_i is
+    2 r_i·f_i - |r_i|² - 2 c_o·f_i + |c_o|² - R_o²: one product of e0 gives q, the f_i, the
+    c_o-terms and the free rollout at once; the r-terms are added to it. A barrier row is a
+    combination of two steps' tangent gradients 2 (r_i - c_o)·Γ_i (Γ_i: the position rows of step
+    i): G = W Γ with W = K2 ⊙ r - KC, where K2 and KC (fixed for θ) hold the rows' +1 and -(1 - θ_o)
+    coefficients; the bounds l = K h are one product with the matrix K of those coefficients.
     """
 
     def __init__(self, A, B, goal_state, obstacles, params: CbfMpcParams, theta: np.ndarray):
@@ -70,41 +74,55 @@ class _Condensed:
         self.centers = np.array([o.center for o in obstacles], dtype=float).reshape(n, 2)
         self.radii = np.array([o.radius for o in obstacles], dtype=float) + params.margin
         c = self.centers - goal_state[:2]
+        self._c = c
 
         Phi, Gam, delta = prediction(A, B, H, (A - np.eye(nx)) @ goal_state)
         # Plan states (nx, H) from u: [Φ | Γ] [e0; u] + δ, the goal added back.
         self._predict = np.hstack([Phi, Gam])
         self._offset = delta + np.tile(goal_state, H)
+        self._Gam = np.ascontiguousarray(Gam)
         weights = np.full((H, nx), params.stage_state_weight)
         weights[-1] += params.terminal_weight
         WG = weights.reshape(-1, 1) * Gam
         P = 2.0 * (Gam.T @ WG + params.stage_input_weight * np.eye(self.nvar))
-        self.P = 0.5 * (P + P.T)
-        # One product gives q and the free positions f_0..f_H (x rows, then y rows) from e0.
+        self.P = np.ascontiguousarray(0.5 * (P + P.T))
+        # One product of e0 gives: q, the free positions f_0..f_H (x row, then y row), the
+        # c-terms -2 c_o·f_i + |c_o|² - R_o² of h (n, H + 1), and the free rollout (the plan's
+        # states at u = 0, the goal added back).
         pos = [np.vstack([np.eye(nx)[d], Phi[d::nx]]) for d in (0, 1)]
         pos_0 = [np.concatenate([[0.0], delta[d::nx]]) for d in (0, 1)]
-        self._from_e0 = np.vstack([2.0 * WG.T @ Phi, *pos])
-        self._from_1 = np.concatenate([2.0 * WG.T @ delta, *pos_0])
+        F_e0, F_1 = np.vstack(pos), np.concatenate(pos_0)  # (2 (H + 1), nx), (2 (H + 1),)
+        const = (c**2).sum(axis=1) - self.radii**2
+        h_e0 = -2.0 * np.einsum("od,dik->oik", c, F_e0.reshape(2, H + 1, nx)).reshape(n * (H + 1), nx)
+        h_1 = (-2.0 * c @ F_1.reshape(2, H + 1) + const[:, None]).ravel()
+        self._from_e0 = np.ascontiguousarray(np.vstack([2.0 * WG.T @ Phi, F_e0, h_e0, Phi]))
+        self._from_1 = np.concatenate([2.0 * WG.T @ delta, F_1, h_1, self._offset])
+        self._out = np.empty(self._from_1.size)
+        cut = np.cumsum([self.nvar, 2 * (H + 1), n * (H + 1)])
+        self._q = self._out[: cut[0]]
+        self._F = self._out[cut[0] : cut[1]].reshape(2, H + 1)
+        self._h = self._out[cut[1] : cut[2]]  # h at u = 0, flat (n, H + 1), once the r-terms are in
+        self._free = self._out[cut[2] :]
+        self._h2 = self._h.reshape(n, H + 1)
         # A row of G is live when an input moves h at step i + 1 or at step i.
         gains = np.stack([Gam[0::nx], Gam[1::nx]], axis=1)  # (H, 2, nvar): Γ_i
         moves = np.abs(gains).sum(axis=(1, 2)) > 0
         self.live = np.flatnonzero(moves | np.concatenate([[False], moves[:-1]]))
         self.dead = np.setdiff1d(np.arange(H), self.live)
         self.m = self.live.size * n
-        # Slices where the live rows are one contiguous run (the usual case): no gathering.
-        contiguous = self.live.size and self.live[-1] - self.live[0] + 1 == self.live.size
-        first = int(self.live[0]) if self.live.size else 0
-        self._rows = slice(first, first + self.live.size) if contiguous else self.live
-        self._rows_next = slice(first + 1, first + 1 + self.live.size) if contiguous else self.live + 1
-        self._dead = int(self.dead[0]) if self.dead.size == 1 else self.dead
-        self._gains2 = 2.0 * gains
-        self._c_gains2 = np.einsum("od,idj->oij", c, self._gains2)  # 2 c_o·Γ_i
-        self._minus_2c = -2.0 * c
-        self._const = ((c**2).sum(axis=1) - self.radii**2)[:, None]
-        # h's gradients M[o, 1 + i] at steps i = 0..H-1 (M[o, 0] = 0: h(x(0)) is fixed).
-        self._M = np.zeros((n, H + 1, self.nvar))
-        self._r_gains = np.empty((H, 1, self.nvar))
+        # The gradients' rows, x then y, of steps 1..H: W (m, 2H) times this is G.
+        self._gains = np.ascontiguousarray(2.0 * gains.transpose(1, 0, 2).reshape(2 * H, self.nvar))
+        self._G = np.empty((self.m, self.nvar))
+        self._W = np.empty((self.m, 2, H))
+        self._W2 = self._W.reshape(self.m, 2 * H)
+        # The bounds of the live rows, obstacle by obstacle, then the rows no input changes.
+        self._lower_all = np.empty(self.m + self.dead.size * n)
+        self.lower = self._lower_all[: self.m]
+        self._dead_lower = self._lower_all[self.m :]
         self._R = np.empty((2, H + 1))
+        self._t = np.empty((2, H + 1))
+        self._rf = np.empty(H + 1)
+        self._z = np.empty(H * nx)
         self.set_theta(theta)
         self.adapter = ADAPTERS[params.solver](self, params.solver_options)
         self.load(goal_state + 1.0, None)
@@ -113,8 +131,20 @@ class _Condensed:
 
     def set_theta(self, theta: np.ndarray) -> None:
         self.theta = np.array(theta, dtype=float)
-        self._keep = (1.0 - self.theta)[:, None]
-        self._keep3 = self._keep[:, :, None]
+        keep = 1.0 - self.theta
+        H, n, L = self.H, self.n, self.live.size
+        # K (rows, n (H + 1)): row (o, i) of the barrier is h[o, i + 1] - (1 - θ_o) h[o, i].
+        rows = [(o, i) for o in range(n) for i in self.live] + [(o, i) for o in range(n) for i in self.dead]
+        K = np.zeros((len(rows), n * (H + 1)))
+        for r, (o, i) in enumerate(rows):
+            K[r, o * (H + 1) + i] = keep[o]
+            K[r, o * (H + 1) + i + 1] = -1.0  # G u ≥ l: l = (1 - θ) h_i - h_{i+1} at u = 0
+        self._K = K
+        # The gradient of row (o, i) in the tangents' gradients of steps 1..H (step 0 has none).
+        Kg = -K[: n * L].reshape(n * L, n, H + 1)[np.arange(n * L), np.repeat(np.arange(n), L), 1:]
+        self._K2 = np.ascontiguousarray(np.broadcast_to(Kg[:, None, :], (n * L, 2, H)))
+        owner = np.repeat(np.arange(n), L)
+        self._KC = np.ascontiguousarray(self._K2 * self._c[owner][:, :, None])
 
     def load(self, x: np.ndarray, reference: np.ndarray | None) -> None:
         """Keep x(k) and the reference (H, 2) of the next solve (the data are built there)."""
@@ -126,7 +156,8 @@ class _Condensed:
         self.adapter.fresh = True
 
     def solve(self):
-        """(status, U (nu, H), predicted states (nx, H)); the arrays are None on failure."""
+        """(status, U (nu, H), predicted states (nx, H)); the arrays are None on failure.
+        The states are a buffer of this QP, valid until the next solve."""
         q, G, lower, violation = self.data()
         # A barrier row may miss by the solver's tolerance (m², on a barrier of order R²): a row
         # no input changes is often active to the last solve's accuracy (that plan made
@@ -142,30 +173,33 @@ class _Condensed:
             status, u = self.adapter.solve(q, G, lower - 0.5 * tolerance)
         if u is None:
             return status, None, None
-        z = self._predict @ np.concatenate((self.e0, u)) + self._offset
+        z = np.matmul(self._Gam, u, out=self._z)
+        z += self._free
         return status, u.reshape(self.H, self.nu).T, z.reshape(self.H, self.nx).T
 
     # --- data -------------------------------------------------------------------------------
 
     def data(self):
-        """(q, G (m, nvar), l (m,), largest violation of the rows no input changes)."""
-        nvar = self.nvar
-        out = self._from_e0 @ self.e0 + self._from_1
-        F = out[nvar:].reshape(2, -1)  # free positions f_0 = p0, f_1..f_H (goal-relative)
-        R = self._R  # tangent points (x row, y row): p0 (exact h at step 0), then the reference
+        """(q, G (m, nvar), l (m,), largest violation of the rows no input changes); q, G and l
+        are buffers of this QP, overwritten by the next call."""
+        np.matmul(self._from_e0, self.e0, out=self._out)
+        self._out += self._from_1
+        F, R, t = self._F, self._R, self._t  # R: tangent points (x row, y row), p0 first
         if self.reference is None:
             R[:] = F[:, :1]
         else:
             R[:, 0] = F[:, 0]
             np.subtract(self.reference.T, self.goal_state[:2, None], out=R[:, 1:])
-        # h at u = 0, steps 0..H: tangent about r_i at f_i (h(x(0)) exactly at step 0).
-        rf = R * (2.0 * F - R)
-        h = self._minus_2c @ F + (rf[0] + rf[1]) + self._const
-        lower = self._keep * h[:, :-1] - h[:, 1:]  # (n, H): G u ≥ lower
-        np.matmul(R.T[1:, None, :], self._gains2, out=self._r_gains)
-        M = self._M
-        np.subtract(self._r_gains.reshape(1, self.H, nvar), self._c_gains2, out=M[:, 1:])
-        rows = self._rows
-        G = M[:, self._rows_next] - self._keep3 * M[:, rows]
-        violation = lower[:, self._dead].max(initial=-np.inf) if self.dead.size else -np.inf
-        return out[:nvar], G.reshape(self.m, nvar), lower[:, rows].ravel(), float(violation)
+        # The r-terms of h at u = 0, steps 0..H: r·(2f - r) (h(x(0)) exactly at step 0).
+        np.subtract(F, R, out=t)
+        t += F
+        t *= R
+        np.add(t[0], t[1], out=self._rf)
+        self._h2 += self._rf
+        np.matmul(self._K, self._h, out=self._lower_all)
+        W = np.multiply(self._K2, R[None, :, 1:], out=self._W)
+        W -= self._KC
+        np.matmul(self._W2, self._gains, out=self._G)
+        dead = self._dead_lower
+        violation = float(dead.max()) if dead.size else -np.inf
+        return self._q, self._G, self.lower, violation
