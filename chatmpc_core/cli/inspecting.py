@@ -144,13 +144,16 @@ def prompt_lines(file: Path) -> list[str]:
 @guarded
 def eval_intents(
     config: Path = typer.Argument(..., help="Experiment YAML file (its extractor is evaluated)."),
-    dataset: Path = typer.Argument(..., help="Labelled prompts: one 'intent<TAB>prompt' or 'vase=-1,toy=+1<TAB>prompt' per line; 'none' = out of scope."),
+    dataset: Path = typer.Argument(..., help="Labelled prompts: one 'intent<TAB>prompt' or 'vase=-1,toy=+1<TAB>prompt' per line; 'none' = out of scope; or a corpus file (writer, split, label, prompt)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    split: Optional[str] = typer.Option(
+        None, "--split", help="A corpus file's split(s) to score: train, dev, heldout (or e.g. train,dev)."
+    ),
     overrides: Optional[List[str]] = SetOption,
 ):
     """Accuracy, exact markers, wrong signs, confusion, questions, rejection and latency of an extractor."""
     from chatmpc_core.language.evaluation import format_report
     from chatmpc_core.runtime.scoring import evaluate
 
-    result = evaluate(config, dataset, overrides)
+    result = evaluate(config, dataset, overrides, split)
     typer.echo(json.dumps(result, indent=2, ensure_ascii=False) if as_json else format_report(result))

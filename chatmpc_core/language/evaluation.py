@@ -7,7 +7,9 @@ A dataset has one ``label<TAB>prompt`` per line, where the label is, line by lin
   to every parameter, for prompts that speak of several;
 * ``none``: a prompt the extractor must reject (zero marker, ``understood: false``).
 
-Blank lines and lines starting with ``#`` are ignored.
+Blank lines and lines starting with ``#`` are ignored. A corpus file (``configs/corpus/*.tsv``)
+starts with the header ``writer<TAB>split<TAB>label<TAB>prompt`` instead; ``split`` then picks
+the rows of one split (``train``, ``dev``, ``heldout``) or several (``train,dev``).
 """
 
 from __future__ import annotations
@@ -63,11 +65,16 @@ def parse_marker(text: str, parameters: set[str] | None = None) -> dict[str, int
     return {k: v for k, v in marker.items() if v}
 
 
+CORPUS_HEADER = ("writer", "split", "label", "prompt")
+
+
 def read_dataset(
-    path: Path, known: set[str] | None = None, parameters: set[str] | None = None
+    path: Path, known: set[str] | None = None, parameters: set[str] | None = None,
+    split: str | None = None,
 ) -> list[Sample]:
     """The labelled prompts of ``path``; with ``known``, every intent label must be one of those
-    or none; with ``parameters``, every marker label may name only those."""
+    or none; with ``parameters``, every marker label may name only those; with ``split``, only
+    the rows of those splits of a corpus file (comma-separated names)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -76,10 +83,22 @@ def read_dataset(
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(Problem(f"cannot read: {exc}", str(path))) from None
     samples, problems = [], []
+    corpus, wanted = False, {s.strip() for s in split.split(",")} if split else None
     for number, raw in enumerate(text.split("\n"), start=1):
         raw = raw.removesuffix("\r")
         if not raw.strip() or raw.lstrip().startswith("#"):
             continue
+        if not samples and not problems and not corpus and tuple(raw.lower().split("\t")) == CORPUS_HEADER:
+            corpus = True
+            continue
+        if corpus:
+            cells = raw.split("\t", 3)
+            if len(cells) < 4:
+                problems.append(Problem("expected 'writer<TAB>split<TAB>label<TAB>prompt'", str(path), number))
+                continue
+            if wanted is not None and cells[1].strip() not in wanted:
+                continue
+            raw = f"{cells[2]}\t{cells[3]}"
         intent, tab, prompt = raw.partition("\t")
         intent, prompt = intent.strip(), prompt.strip()
         if not tab:
@@ -102,8 +121,11 @@ def read_dataset(
             samples.append(Sample(number, intent, prompt))
     if problems:
         raise ConfigError(problems)
+    if wanted is not None and not corpus:
+        raise ConfigError(Problem(f"a split ({split}) was asked for, but the file has no "
+                                  f"'{chr(9).join(CORPUS_HEADER)}' header", str(path), 1))
     if not samples:
-        raise ConfigError(Problem("no labelled prompts", str(path)))
+        raise ConfigError(Problem(f"no labelled prompts{f' in split {split}' if split else ''}", str(path)))
     return samples
 
 

@@ -11,15 +11,21 @@ paper's law, but for one rule:
 * a flip right after a flip (the "double flip" a wrong prompt causes) decays by
   ``double_flip_decay`` δ = ½ instead of γ, so the way back to where the wrong prompt was said takes
   two steps of the decayed size;
-* a sign said at or beyond a wall of the other sign, going on the way the last one went (it has
-  travelled into the wall), **refutes** that wall's prompt: θ goes back to where it was said and
-  the law replays the new sign from the state it had there (same step, same last sign) — the
+* a sign said on a wall of the other sign, going on the way the last one went (the two half
+  steps back from a misread prompt end exactly there), **refutes** that wall's prompt: the law
+  replays the new sign from the state it had there (same step, same last sign) — the
   misunderstanding is undone;
-* a reversal that contradicts a wall is **held**: θ stays until the next prompt about the
-  parameter says the same again (then it refutes the wall) or goes on as before (then the held
-  prompt is forgotten) — the interpreter asks the person to confirm it;
+* any other prompt that contradicts a wall (a reversal, or one said past it) may itself be the
+  misread one: it is **held** — θ stays until the next prompt about the parameter says the same
+  again (then it refutes the wall, θ going back to where that was said; a wall more than a step
+  behind is only forgotten) or goes on as before (then the held prompt is forgotten). The
+  interpreter asks the person to confirm it;
+* a replay brings back the step stored at the wall, but at most 1/(min(γ, δ) δ) times the
+  present one (what a misread prompt and the double flip after it take);
 * with no wall ahead (no opposite sign stands unrefuted), consecutive same-sign prompts grow the
-  step back by 1/γ, up to ``eta_max`` (default η0); ``eta_min`` (default none) floors the decays.
+  step back by 1/γ, up to ``eta_max`` (default η0); with a wall ahead farther than
+  e/min(γ, δ) — never in a noiseless run, whose next wall is what the last step left — the step
+  grows to min(γ, δ) times that distance; ``eta_min`` (default none) floors the decays.
 
 docs/theory.md states its bounds (Theorems R1 and R2) and measures it. The walls are kept in the
 updater's state (``UpdaterState.memory``), so undo and reset restore them with θ.
@@ -80,7 +86,8 @@ def robust_one(law, theta: float, eta: float, last: int, memory: Memory, s: int,
                rule: RobustRule, spec: ParameterSpec, previous: bool):
     """One parameter's (θ, η, last sign, memory, what happened) after marker ``s``; ``law`` is the
     coordinate's :class:`~chatmpc_core.language.updating.SignStepLaw`. ``what`` is None, "flip",
-    "double_flip", "undone" (a wall refuted), "held" (a reversal against a wall) or "grown"."""
+    "double_flip", "undone" (a wall refuted), "dropped" (a wall left far behind refuted without
+    going back to it), "held" (a prompt against a wall, waiting to be said again) or "grown"."""
     if s == 0:
         return theta, eta, (0 if previous else last), memory, None
     said = law.forward(theta)
@@ -89,30 +96,47 @@ def robust_one(law, theta: float, eta: float, last: int, memory: Memory, s: int,
     refuted = None
     while ahead and s * (said - ahead[-1].y) >= -slack:
         refuted, ahead = ahead[-1], ahead[:-1]
-    if refuted is not None and s == -last and memory.held != s:
+    if refuted is not None and memory.held != s and (s == -last or abs(said - refuted.y) > slack):
+        # A reversal, or a prompt said past the wall rather than on it: this one may be the wrong
+        # one. Hold it until the person says it again.
         return theta, eta, last, Memory(memory.flip, memory.up, memory.down, s), "held"
     before = Wall(said, eta, last, memory.flip)
     flip, what, y = False, None, said
+    if refuted is not None and s * (said - refuted.y) > abs(law.step_size(eta)) + slack:
+        refuted, what = None, "dropped"  # passed long ago, the other way: only forget it
     if refuted is not None:
         # The prompt said there was wrong, or this one is: trust the newer one, go back to where
         # the refuted prompt was said and replay this sign from the state the law had there.
         y, before = refuted.y, refuted
-        replay = refuted.eta
+        # At most what a misread prompt and the double flip after it took (1/(min(γ, δ) δ)): a
+        # wall kept from far back would bring back a step the bisection has long since left.
+        cap = law.decayed(eta, 1.0 / (min(gamma, rule.delta) * rule.delta))
+        replay = refuted.eta if abs(law.step_size(refuted.eta)) <= abs(law.step_size(cap)) * (1 + 1e-9) else cap
         if s * refuted.last == -1:
             replay, flip = law.decayed(refuted.eta, rule.delta if refuted.flip else gamma), True
         eta, what = max(eta, replay), "undone"
     elif s * last == -1:
         eta, flip = law.decayed(eta, rule.delta if memory.flip else gamma), True
-        what = "double_flip" if memory.flip else "flip"
+        what = what or ("double_flip" if memory.flip else "flip")
     elif s == last and not ahead and rule.eta_max is not None and eta < rule.eta_max:
         eta, what = min(law.decayed(eta, 1.0 / gamma), rule.eta_max), "grown"
+    elif s == last and ahead:
+        # A noiseless run has the nearest wall ahead at most e/min(γ, δ) away (it crosses what
+        # the last step left); farther means misread prompts shrank the step: take it back.
+        least = min(gamma, rule.delta)
+        gap = abs(ahead[-1].y - y) * least
+        if gap > abs(law.step_size(eta)) * (1 + 1e-9):
+            wanted = law.inverse(law.forward(1.0) + gap) if law.log else gap
+            eta, what = (wanted if rule.eta_max is None else min(wanted, rule.eta_max)), "grown"
     if rule.eta_min is not None and eta < rule.eta_min:
         eta = rule.eta_min
     if rule.eta_max is not None and eta > rule.eta_max:
         eta = rule.eta_max
     theta = spec.clamp(law.inverse(y + s * law.step_size(eta)))
     behind = memory.ahead(-s)
-    if not behind or s * (before.y - behind[-1].y) > 0:
+    if not behind or s * (before.y - behind[-1].y) > slack:
         behind = (*behind[-(DEPTH - 1):], before)
+    elif abs(before.y - behind[-1].y) <= slack:
+        behind = (*behind[:-1], before)  # said there again: the newer state is the one to replay
     up, down = (ahead, behind) if s > 0 else (behind, ahead)
     return theta, eta, s, Memory(flip, up, down), what

@@ -229,7 +229,7 @@ def _next(updater, name: str, target: Target, obs: list[Seen], info: Standing) -
         y = last.y + need * law.step_size(updater.eta0[name]) * 2.0**doublings
     wanted = law.inverse(y)
     moved = spec.clamp(wanted)
-    blocked = moved == spec.clamp(law.inverse(last.y)) and not spec.lower < wanted < spec.upper
+    blocked = math.isclose(moved, spec.clamp(law.inverse(last.y)), rel_tol=1e-9) and not spec.lower < wanted < spec.upper
     return moved, "unreachable" if blocked else "moving", stepped
 
 
@@ -265,6 +265,11 @@ def prompt_reply(before: UpdaterState, after: UpdaterState, prompted=()) -> str 
     for name, target in before.targets.items():
         if name not in after.targets:
             said.append(f"the standing request for the {target.object or name} ({target.describe()}) is dropped")
+    walls, old = after.memory.get("robust", {}), before.memory.get("robust", {})
+    for name, mem in walls.items():
+        if mem.held and (name not in old or old[name].held != mem.held):
+            said.append(f"θ_{name} stays: that goes against what you said about it before; "
+                        "say it again if you mean it")
     return "; ".join(said) if said else None
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 from chatmpc_core.language.evaluation import evaluate_extractor, known_intents, read_dataset
 
 
-def evaluate(config: Path, dataset: Path, overrides: list[str] | None = None) -> dict:
+def evaluate(config: Path, dataset: Path, overrides: list[str] | None = None, split: str | None = None) -> dict:
     """Build the experiment of ``config`` and score its extractor on ``dataset``.
 
     Returns a JSON-ready dict: ``config``, ``dataset``, ``extractor`` (class name),
@@ -25,7 +25,8 @@ def evaluate(config: Path, dataset: Path, overrides: list[str] | None = None) ->
     "none" or "question": count}}, ``errors`` [{line, prompt, expected, got, confidence,
     wrong_sign}], ``latency_ms`` {median, p50, p90, p95, mean, max} wall time per prompt after
     one warm-up call, ``cpu_ms`` {median, p90} the calling thread's processor time per prompt,
-    ``build_seconds`` {experiment, extractor}. Ratios are null when their set is empty;
+    ``build_seconds`` {experiment, extractor}. ``split``: only those rows of a corpus file
+    (:func:`~chatmpc_core.language.evaluation.read_dataset`). Ratios are null when their set is empty;
     ``build_seconds.extractor`` is null for an extractor that does not time itself.
     """
     from chatmpc_core.runtime.experiment import load_experiment
@@ -35,9 +36,9 @@ def evaluate(config: Path, dataset: Path, overrides: list[str] | None = None) ->
     built = time.perf_counter() - start
     extractor = experiment.extractor
     parameters = [p.name for p in experiment.context.parameters]
-    samples = read_dataset(dataset, known_intents(extractor), set(parameters))
+    samples = read_dataset(dataset, known_intents(extractor), set(parameters), split)
     result = {
-        "config": str(config), "dataset": str(dataset),
+        "config": str(config), "dataset": str(dataset) + (f" ({split})" if split else ""),
         **evaluate_extractor(extractor, samples, parameters),
     }
     result["build_seconds"] = {"experiment": built, "extractor": extractor.build_seconds}

@@ -34,11 +34,12 @@ import numpy as np
 from pydantic import Field, ValidationError, ValidationInfo, field_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from chatmpc_core.fields import ConfigPath
+from chatmpc_core.api.fields import ConfigPath
 from chatmpc_core import Context, Intent, IntentExtractor, Params, hookimpl
-from chatmpc_core.errors import ComponentError
-from chatmpc_core.interfaces import Clarification, Option
-from chatmpc_core.intents import (
+from chatmpc_core.api.errors import ComponentError
+from chatmpc_core.language.quantities import reads_targets
+from chatmpc_core.api.interfaces import Clarification, Option
+from chatmpc_core.language.intents import (
     IntentSpec,
     combine,
     describe,
@@ -48,7 +49,7 @@ from chatmpc_core.intents import (
     understood,
     which_question,
 )
-from chatmpc_core.llm import LLMBackend, LLMError, LLMTimeout, call_with_deadline
+from chatmpc_core.api.llm import LLMBackend, LLMError, LLMTimeout, call_with_deadline
 from chatmpc_plugins.extractors.embedding import load_embedder
 
 # Out-of-scope demonstrations: an intents file only holds prompts that move θ, and a model that
@@ -211,6 +212,7 @@ class _Embedding:
         return self.matrix @ q
 
 
+@reads_targets  # numbers in a prompt become targets (chatmpc_core.language.quantities)
 class FewShotLLMExtractor(IntentExtractor):
     Params = FewShotParams
 

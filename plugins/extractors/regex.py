@@ -25,11 +25,12 @@ from pathlib import Path
 
 from pydantic import Field
 
-from chatmpc_core.fields import ConfigPath
+from chatmpc_core.api.fields import ConfigPath
 from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
-from chatmpc_core.config import RawConfig, read_yaml
-from chatmpc_core.errors import ConfigError, ComponentError
-from chatmpc_core.intents import IntentSpec, combine, load_intents
+from chatmpc_core.config.loading import RawConfig, read_yaml
+from chatmpc_core.api.errors import ConfigError, ComponentError
+from chatmpc_core.language.quantities import reads_targets
+from chatmpc_core.language.intents import IntentSpec, combine, load_intents
 
 # Sentences end where the bundled patterns' ``[^.]*`` stops; "!" and "?" only end a clause, so
 # "Careful!! The vase!" is still read as one request.
@@ -57,6 +58,7 @@ class RegexParams(Params):
     )
 
 
+@reads_targets  # numbers in a prompt become targets (chatmpc_core.language.quantities)
 class RegexExtractor(IntentExtractor):
     Params = RegexParams
 

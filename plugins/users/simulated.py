@@ -4,7 +4,9 @@
 * ``tolerance`` (Assumption 2): holds θ* and ε, silent inside Π[θ*_i - ε_i, θ*_i + ε_i].
 * ``distance_preference``: wants the closest approach to some obstacles within bounds
   ("at least 1.5 m from the vase"); judges each trial from what it saw (z) and, between trials,
-  says "keep away" or "you can come closer" until a trial is acceptable.
+  says "keep away" or "you can come closer" until a trial is acceptable. With ``numeric: true``
+  it says its preferences once as numbers instead ("Keep at least 1.50 m from the vase."), as
+  clearances to the objects' edges, and leaves them to an updater that keeps standing requests.
 
 Each marker a user means becomes a sentence from templates, so the whole language path runs.
 The θ users speak between trials about the θ they were last told (:meth:`set_theta`).
@@ -16,15 +18,15 @@ import math
 from pydantic import Field, model_validator
 
 from chatmpc_core import Observation, Params, User, hookimpl
-from chatmpc_core.errors import ComponentError
-from chatmpc_core.interfaces import BatchRule
-from chatmpc_core.simulated import CHOOSE_HELP, Choose, Speaker, SpeakerParams, per_parameter
+from chatmpc_core.api.errors import ComponentError
+from chatmpc_core.api.interfaces import BatchRule
+from chatmpc_core.language.simulated import CHOOSE_HELP, Choose, Speaker, SpeakerParams, per_parameter
 
 PerParameter = float | dict[str, float]
 
 
 class _SimulatedUser(User):
-    """An ExplainingUser and ThetaUser (chatmpc_core.interfaces). Shared bookkeeping: what was meant and said this round (``meant``, ``utterances``), how
+    """An ExplainingUser and ThetaUser (chatmpc_core.api.interfaces). Shared bookkeeping: what was meant and said this round (``meant``, ``utterances``), how
     many prompts so far, and every sentence with the one-hot marker it means (``log``)."""
 
     def _reset_round(self) -> None:
@@ -67,7 +69,7 @@ class _ThetaUser(_SimulatedUser):
 
     @classmethod
     def batch_rule(cls, params: TheoryUserParams) -> BatchRule:
-        """A VectorisableUser (chatmpc_core.interfaces): the rule the sweep's engine runs."""
+        """A VectorisableUser (chatmpc_core.api.interfaces): the rule the sweep's engine runs."""
         return BatchRule(cls.assumption, params.choose, params.p_missing, params.p_wrong)
 
     def __init__(self, params: TheoryUserParams, context) -> None:
@@ -164,6 +166,12 @@ class DistancePreferenceParams(SpeakerParams):
         description="The marker direction that keeps more distance: -1 for the CBF decay rates "
         "of cbf_mpc (a smaller θ is more cautious).",
     )
+    numeric: bool = Field(
+        False,
+        description="Say the preferences once, as numbers (clearances to the edges: 'Keep at "
+        "least 1.50 m from the vase.'), after the first trial that misses one; then stay "
+        "silent and let standing requests (updater standing_targets) meet them.",
+    )
 
     @model_validator(mode="after")
     def _direction(self) -> "DistancePreferenceParams":
@@ -235,7 +243,29 @@ class DistancePreferenceUser(_SimulatedUser):
             return []
         wants = self.wants(last)
         self.verdicts[last] = not any(wants)
+        if self.params.numeric:
+            return self._say_numbers(wants) if any(wants) and not self.prompts else []
         return self._say(wants) if any(wants) else []
+
+    def _say_numbers(self, wants: list[int]) -> list[str]:
+        """One sentence with every preference as a clearance to the object's edge."""
+        radius = {o.name: o.radius for o in self.context.environment.obstacles}
+        parts = []
+        for name, pref in self.params.preferences.items():
+            lo = None if pref.at_least is None else max(pref.at_least - radius[name], 0.0)
+            hi = None if pref.at_most is None else max(pref.at_most - radius[name], 0.0)
+            if lo is not None and hi is not None:
+                parts.append(f"between {lo:.2f} and {hi:.2f} m from the {name}")
+            elif lo is not None:
+                parts.append(f"at least {lo:.2f} m from the {name}")
+            else:
+                parts.append(f"within {hi:.2f} m of the {name}")
+        text = "Keep " + " and ".join(parts) + "."
+        self.meant = {}  # numbers, no sign: the updater decides which way from the trials
+        self.utterances = [(text, {})]
+        self.prompts += 1
+        self.log.extend(self.utterances)
+        return [text]
 
     def wants_more(self, trial: int) -> bool:
         return not self.satisfied()

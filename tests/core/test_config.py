@@ -8,7 +8,7 @@ from conftest import CONFIGS, write
 
 from chatmpc_core.config.loading import load_config
 from chatmpc_core.api.errors import ConfigError
-from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.runtime.experiment import load_experiment
 
 DATA = Path(__file__).parents[1] / "data"
 

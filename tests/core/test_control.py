@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.runtime.experiment import load_experiment
 from chatmpc_core.records.writer import RunRecord
 from chatmpc_core.runtime.runner import RunControl, Runner, RunListener, StepFrame
 from chatmpc_core.runtime.session import run_session

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import typer
 
-from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.runtime.experiment import load_experiment
 from chatmpc_core.records.writer import RunRecord
 from chatmpc_core.runtime.runner import MAX_CONTROLLER_FAULTS, Runner, RunListener
 

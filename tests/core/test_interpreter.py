@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from chatmpc_core import Intent, IntentExtractor
-from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.runtime.experiment import load_experiment
 from chatmpc_core.language.interpreter import Interpreter
 
 DATA = Path(__file__).parents[1] / "data"

@@ -6,7 +6,7 @@ import time
 import pytest
 
 from conftest import CONFIGS
-from chatmpc_core.experiment import load_experiment
+from chatmpc_core.runtime.experiment import load_experiment
 
 
 @pytest.fixture(scope="module")
@@ -92,3 +92,13 @@ def test_time_grows_linearly_with_the_prompt(navigation):
     long = (unit * 400)[:16_000]
     ratio = _seconds(navigation, long) / _seconds(navigation, short)
     assert ratio < 3.0, ratio  # linear: about 2; cubic would be about 8
+
+
+def test_numbers_in_a_prompt_become_targets_on_the_object_they_name(navigation):
+    intent = navigation.extract("Keep at least 2 m from the vase and you can pass within 30 cm of the toy.")
+    assert {k: (t.lower, t.upper) for k, t in intent.targets.items()} == {"vase": (2.0, None), "toy": (None, 0.3)}
+    assert intent.understood  # as a standing request, where the patterns find no sign
+    signed = navigation.extract("Please keep away from the vase, at least 1.5 m.")
+    assert marker(signed) == {"vase": -1} and signed.targets["vase"].lower == 1.5
+    plain = navigation.extract("Give the vase more room.")
+    assert plain.targets == {}

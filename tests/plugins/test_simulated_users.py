@@ -7,10 +7,10 @@ from hypothesis import strategies as st
 
 from conftest import CONFIGS, write
 from chatmpc_core import Context, Environment, Obstacle, Observation, ParameterSpec
-from chatmpc_core.errors import ComponentError, ConfigError
-from chatmpc_core.interpreter import Interpreter
-from chatmpc_core.registry import load_registry
-from chatmpc_core.simulated import Speaker, SpeakerParams, batch_marker, load_templates
+from chatmpc_core.api.errors import ComponentError, ConfigError
+from chatmpc_core.language.interpreter import Interpreter
+from chatmpc_core.config.registry import load_registry
+from chatmpc_core.language.simulated import Speaker, SpeakerParams, batch_marker, load_templates
 from chatmpc_plugins.extractors.regex import RegexExtractor
 from chatmpc_plugins.updaters.multiplicative import MultiplicativeUpdater
 from chatmpc_plugins.users.simulated import DistancePreferenceUser, GradientOracleUser, ToleranceUser
@@ -168,6 +168,18 @@ def test_the_preference_user_judges_each_trial_by_its_closest_approach(regex):
     watch(user, 2, vase=1.6, toy=1.0)
     assert user.before_trial(3) == [] and user.satisfied() and not user.wants_more(3)
     assert user.prompts == 1 and user.verdicts == {1: False, 2: True}
+
+
+def test_the_numeric_preference_user_says_its_numbers_once_as_clearances(regex):
+    user = preference(numeric=True, preferences={"vase": {"at_least": 2.0}, "toy": {"at_most": 1.2}})
+    watch(user, 1, vase=1.2, toy=2.0)
+    (sentence,) = user.before_trial(2)
+    assert sentence == "Keep at least 1.50 m from the vase and within 0.70 m of the toy."
+    targets = regex.extract(sentence).targets  # to the edges: the preference less the radius
+    assert {k: (t.lower, t.upper) for k, t in targets.items()} == {"vase": (1.5, None), "toy": (None, 0.7)}
+    assert user.meant == {} and user.prompts == 1
+    watch(user, 2, vase=1.3, toy=2.0)  # still not met: the standing requests work, it waits
+    assert user.before_trial(3) == [] and user.wants_more(3) and user.prompts == 1
 
 
 def test_the_preference_user_needs_known_obstacles():
