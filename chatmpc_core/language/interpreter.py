@@ -193,7 +193,7 @@ class Interpreter:
         marker = {k: int(v) for k, v in intent.marker.items() if v}
         head = intent.description or (intent.name or "Understood")
         return self._apply(prompt, before, start, marker, head, intent.name, _finite(intent.confidence),
-                           targets=dict(getattr(intent, "targets", None) or {}))
+                           targets=dict(intent.targets or {}))
 
     def _answer(self, asked: Clarification, prompt: str, intent: Intent) -> Option | None:
         """The option ``prompt`` picks: a sentence the extractor reads as one option's marker, or
@@ -289,7 +289,7 @@ class Interpreter:
             raise _Refused(f"the extractor returned {type(intent).__name__}, not an Intent")
         if intent.understood:
             self._check_marker(intent.marker, "the extractor's marker")
-        if why := standing.target_problem(getattr(intent, "targets", None) or {}, self._bounds):
+        if why := standing.target_problem(intent.targets or {}, self._bounds):
             raise _Refused(why)
         if intent.clarification is not None:
             options = intent.clarification.options
@@ -335,7 +335,7 @@ class Interpreter:
 
     def after_trial(self, outcome: dict) -> Interpretation | None:
         """The updater's answer to a trial's outcome (standing requests), or None."""
-        return standing.interpreter_after_trial(self, outcome)
+        return standing.interpreter_after_trial(self, outcome, Interpretation)
 
     # --- answers -------------------------------------------------------------------------------
 

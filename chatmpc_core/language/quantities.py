@@ -374,7 +374,7 @@ def reads_targets(cls):
     @functools.wraps(extract)
     def with_targets(self, prompt: str) -> Intent:
         intent = extract(self, prompt)
-        names = [p.name for p in getattr(self.context, "parameters", ()) or ()]
+        names = [p.name for p in (self.context.parameters if self.context is not None else ())]
         return attach_targets(intent, names) if isinstance(intent, Intent) and names else intent
 
     cls.extract = with_targets

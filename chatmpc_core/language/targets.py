@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from chatmpc_core.api.interfaces import Target, UpdaterState
 
@@ -279,10 +279,10 @@ def aside(before: UpdaterState, after: UpdaterState) -> str:
     return f" ({said[0].upper()}{said[1:]}.)" if said else ""
 
 
-def report(interpreter, before: UpdaterState, after: UpdaterState, outcome: Mapping[str, Any], start: float):
-    """The interpretation-like record of a trial's standing requests (None: there are none)."""
-    from chatmpc_core.language.interpreter import Interpretation
-
+def report(interpreter, before: UpdaterState, after: UpdaterState, outcome: Mapping[str, Any], start: float,
+           make: Callable[..., Any]):
+    """The interpretation of a trial's standing requests, made by ``make`` (the interpreter's
+    ``Interpretation``; passed in, so that this module never imports the interpreter)."""
     if not after.targets:
         return None
     parts, standing = [], _standing(after)
@@ -303,7 +303,7 @@ def report(interpreter, before: UpdaterState, after: UpdaterState, outcome: Mapp
     reply = (f"After trial {trial}: " if trial is not None else "After the trial: ") + "; ".join(parts)
     reply += f"; {moved}." if moved != "nothing changed" else "."
     names = [s.name for s in interpreter.specs]
-    return Interpretation(
+    return make(
         prompt="", intent="standing_request", marker={n: 0 for n in names}, confidence=1.0,
         understood=True, theta_before=dict(before.theta), theta_after=dict(after.theta), reply=reply,
         command="after_trial", latency_ms=(time.perf_counter() - start) * 1e3,
@@ -319,7 +319,7 @@ def targets_dict(state: UpdaterState) -> dict[str, dict]:
             for name, t in state.targets.items()}
 
 
-def interpreter_after_trial(interpreter, outcome: Mapping[str, Any]):
+def interpreter_after_trial(interpreter, outcome: Mapping[str, Any], make: Callable[..., Any]):
     """:meth:`Interpreter.after_trial`: the updater's answer to a trial, checked like an update;
     a failing updater changes nothing (its error is the report's)."""
     before, start = interpreter.state, time.perf_counter()
@@ -331,8 +331,8 @@ def interpreter_after_trial(interpreter, outcome: Mapping[str, Any]):
     except Exception as exc:  # the loop must outlive any component
         if not before.targets:
             return None
-        result = report(interpreter, before, before, outcome, start)
+        result = report(interpreter, before, before, outcome, start, make)
         return replace(result, reply=f"{result.reply} (the updater failed: {type(exc).__name__}: {exc})",
                        error=f"{type(exc).__name__}: {exc}")
     interpreter.history[-1] = state
-    return report(interpreter, before, state, outcome, start)
+    return report(interpreter, before, state, outcome, start, make)

@@ -152,6 +152,8 @@ class SignStepUpdater(ParameterUpdater):
     changes ``update`` sets ``law = None`` (it is then run one by one)."""
 
     law: ClassVar[SignStepLaw | None] = ADDITIVE_LAW
+    robust: dict[str, RobustRule] | None = None
+    """The robust law's rules per parameter (``law: robust``); None: the paper's law."""
 
     def check_spec(self, spec: ParameterSpec) -> None:
         """Raise ComponentError if this updater cannot move ``spec`` (e.g. log of a bound ≤ 0)."""
@@ -222,7 +224,7 @@ class SignStepUpdater(ParameterUpdater):
             raise ValueError(f"marker names unknown parameter(s): {', '.join(unknown)}")
         theta, eta, last = dict(state.theta), dict(state.eta), dict(state.last_sign)
         law, previous = self.law, self.params.flip_rule == "previous"
-        robust = getattr(self, "robust", None)
+        robust = self.robust
         walls = dict(state.memory.get("robust", {}))
         for name, spec in self.specs.items():
             s = int(marker.get(name, 0))

@@ -65,7 +65,7 @@ def vectorisable(user: User, updater) -> bool:
     a batch rule for its parameters, the updater (a class, or a built one: its options count) a
     sign-step law it applies to every user alike (not the robust law, which keeps walls)."""
     cls = updater if isinstance(updater, type) else type(updater)
-    law = cls.law if updater is cls else getattr(updater, "vector_law", cls.law)
+    law = cls.law if updater is cls or not isinstance(updater, SignStepUpdater) else updater.vector_law
     return (
         isinstance(user, VectorisableUser)
         and user.batch_rule(user.params) is not None
