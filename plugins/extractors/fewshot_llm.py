@@ -26,8 +26,6 @@ interpreter turns into 'not understood, nothing changed'.
 from __future__ import annotations
 
 import math
-import re
-from dataclasses import dataclass
 from typing import Any, Literal, Sequence
 
 import numpy as np
@@ -49,8 +47,8 @@ from chatmpc_core.language.intents import (
     understood,
     which_question,
 )
-from chatmpc_core.api.llm import LLMBackend, LLMError, LLMTimeout, call_with_deadline
-from chatmpc_plugins.extractors.embedding import load_embedder
+from chatmpc_core.api.llm import LLMBackend, LLMError, call_with_deadline
+from chatmpc_plugins.extractors.fewshot_retrieval import Demo, _Embedding, _Lexical, _one_line
 
 # Out-of-scope demonstrations: an intents file only holds prompts that move θ, and a model that
 # never sees "none" used rarely answers it.
@@ -161,55 +159,6 @@ class FewShotParams(Params):
         except ValidationError as exc:  # raised here, they keep their place under 'backend'
             raise _backend_errors(exc, name, entry.cls.Params) from None
         return block
-
-
-@dataclass(frozen=True)
-class Demo:
-    text: str
-    label: str
-
-
-class _Lexical:
-    """TF-IDF cosine over lower-cased words: retrieval with no model at all."""
-
-    def __init__(self, texts: Sequence[str]) -> None:
-        docs = [self._words(t) for t in texts]
-        vocab = sorted({w for d in docs for w in d})
-        self.index = {w: i for i, w in enumerate(vocab)}
-        df = np.zeros(len(vocab))
-        for d in docs:
-            for w in set(d):
-                df[self.index[w]] += 1
-        self.idf = np.log((1 + len(docs)) / (1 + df)) + 1.0
-        self.matrix = np.stack([self._vector(d) for d in docs]) if docs else np.zeros((0, len(vocab)))
-
-    @staticmethod
-    def _words(text: str) -> list[str]:
-        return re.findall(r"[a-z']+", text.lower())
-
-    def _vector(self, words: Sequence[str]) -> np.ndarray:
-        v = np.zeros(len(self.index))
-        for w in words:
-            if w in self.index:
-                v[self.index[w]] += 1.0
-        v *= self.idf
-        n = np.linalg.norm(v)
-        return v / n if n else v
-
-    def similarities(self, text: str) -> np.ndarray:
-        return self.matrix @ self._vector(self._words(text))
-
-
-class _Embedding:
-    """Cosine similarity of sentence embeddings."""
-
-    def __init__(self, texts: Sequence[str], model_ref: str, context) -> None:
-        self.model = load_embedder(model_ref, context, field="embedder", packages=True)
-        self.matrix = self.model.encode(list(texts))
-
-    def similarities(self, text: str) -> np.ndarray:
-        q = self.model.encode([text])[0]
-        return self.matrix @ q
 
 
 @reads_targets  # numbers in a prompt become targets (chatmpc_core.language.quantities)
@@ -414,11 +363,6 @@ class FewShotLLMExtractor(IntentExtractor):
 
     def close(self) -> None:
         self.backend.close()
-
-
-def _one_line(text: str) -> str:
-    """A prompt on one line, so a user's line break cannot forge an 'Intent:' line."""
-    return " ".join(text.split())
 
 
 @hookimpl
