@@ -21,6 +21,7 @@ from typing import Sequence
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from chatmpc_core.config.loading import RawConfig, problems_from, read_yaml
+from chatmpc_core.config.yaml_reading import read_text
 from chatmpc_core.api.errors import ConfigError, Problem
 from chatmpc_core.api.interfaces import Clarification, Intent, Marker, Option
 
@@ -62,11 +63,9 @@ class IntentFile(BaseModel):
 
 def _read_intent_file(path: Path) -> tuple[IntentFile, RawConfig]:
     # An extractor reads its file twice (intents, then out-of-scope prompts): the same bytes
-    # are parsed once.
-    try:
-        digest = hashlib.sha1(path.read_bytes()).hexdigest()
-    except OSError:
-        return _parse_intent_file(path)  # read_yaml says what is wrong
+    # are parsed once. They are read as every config file is (read_text: devices, pipes and
+    # files over the size limit are refused before a byte is read).
+    digest = hashlib.sha1(read_text(path).encode("utf-8")).hexdigest()
     return _parse_intent_file_cached(path, digest)
 
 
