@@ -149,9 +149,21 @@ def serve(
     # uvicorn takes SIGINT and SIGTERM while it serves, shuts down, then raises the signal again
     # once its own handlers are gone: here it becomes KeyboardInterrupt, so that the record is
     # completed below and the exit status is 130 for both, as for ``chatmpc run``.
+    signalled: list[int] = []
+    stop = served.server.handle_exit
+
+    def handle_exit(sig, frame) -> None:
+        signalled.append(sig)
+        stop(sig, frame)
+
+    # Whether uvicorn raises the signal again after its shutdown differs between its releases:
+    # a signal it handled ends the session as Ctrl-C does, either way.
+    served.server.handle_exit = handle_exit
     try:
         with sigterm_as_interrupt():
             served.server.run()
+        if signalled:
+            raise KeyboardInterrupt
     finally:
         served.manager.stop()
         for path in served.records:

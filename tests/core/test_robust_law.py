@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
@@ -230,6 +230,7 @@ def test_the_robust_bound_is_the_papers_for_gamma_at_least_a_half():
 @settings(max_examples=400, deadline=None)
 @given(theta0=value, star=value, eps=st.floats(1e-3, 1.0), eta0=st.floats(0.05, 5.0),
        gamma=st.floats(0.05, 0.95), k=st.integers(1, 40))
+@example(theta0=0.0, star=1.5, eps=1 / 3, eta0=1.1, gamma=1 / 3, k=2)  # the way back enters the interval
 def test_theorem_r2_a_wrong_reversal_costs_at_most_three_prompts_and_is_undone(theta0, star, eps, eta0, gamma, k):
     updater = additive(eta0=eta0, gamma=gamma, law="robust")
     state = updater.initial([ParameterSpec("a", theta0)])
@@ -247,7 +248,11 @@ def test_theorem_r2_a_wrong_reversal_costs_at_most_three_prompts_and_is_undone(t
     if held:  # it contradicted a wall: θ stayed, and the next right prompt forgets it
         assert noisy.theta == state.theta
     for _ in range(1 if held else 3):
-        assert right(noisy) == s  # moving away and back never enters the interval
+        if right(noisy) == 0:
+            # The way back passed through the person's interval: satisfied sooner, no prompt more.
+            assert abs(noisy.theta["a"] - star) <= eps
+            return
+        assert right(noisy) == s
         noisy = updater.update(noisy, {"a": s})
     assert noisy.theta["a"] == pytest.approx(once.theta["a"], rel=1e-9, abs=1e-9 * (abs(star) + eta0))
     assert noisy.eta == once.eta and noisy.last_sign == once.last_sign
