@@ -51,7 +51,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reliability_common import CONFIGS, ROOT, Hang, _no_constant, time_limit  # noqa: E402, F401
 from reliability_configs import classify, fuzz_configs, hostile_files, mutated_configs, validate_case  # noqa: E402, F401
 from reliability_faults import FAULT_CASES, FAULT_RUN, _events, _fault_seen, _record_ok, injected_faults  # noqa: E402, F401
-from reliability_interrupts import _run_record_ok, interrupted_runs, interrupted_sweep  # noqa: E402, F401
+from reliability_interrupts import _alive, _children, _run_record_ok, interrupted_runs, interrupted_sweep  # noqa: E402, F401
 from reliability_llm import (  # noqa: E402, F401
     EXTRACTOR_CONFIGS, LLM_BEHAVIOURS, broken_llm_servers, broken_server, hostile_prompts, hostile_prompts_for,
 )

@@ -16,7 +16,7 @@ from conftest import CONFIGS, ROOT, write
 
 import chatmpc_core
 from chatmpc_core import ComponentError, ConfigError, Params, Plant, User, hookimpl
-from chatmpc_core.api.testing import chatmpc_plugins  # noqa: F401  (the fixture)
+from chatmpc_core.testing import chatmpc_plugins  # noqa: F401  (the fixture)
 
 SUITE = ROOT / "examples" / "chatmpc-example-suite"
 ENV_A = CONFIGS / "navigation_env_a_regex.yaml"
@@ -320,7 +320,7 @@ def test_a_plugin_that_fails_to_import_is_exit_1_with_its_traceback_on_demand(ch
 
 
 def test_a_core_bug_is_exit_1_without_blaming_a_plugin(chatmpc_plugins, monkeypatch):
-    import chatmpc_core.config.experiment as experiment
+    import chatmpc_core.runtime.experiment as experiment
 
     def broken(*args, **kwargs):
         raise RuntimeError("the core is broken")
@@ -402,7 +402,7 @@ def test_components_build_components_with_the_experiments_builder(chatmpc_plugin
     real = registry_module.load_registry
     monkeypatch.setattr(registry_module, "load_registry", lambda *a, **k: loads.append(1) or real(*a, **k))
     monkeypatch.setattr(builder_module, "load_registry", registry_module.load_registry)
-    import chatmpc_core.config.experiment as experiment
+    import chatmpc_core.runtime.experiment as experiment
 
     monkeypatch.setattr(experiment, "load_registry", registry_module.load_registry)
     config = write(tmp_path / "n.yaml", f"extends: {ENV_A}\nuser: {{type: composite, inner: {{type: inner, words: 3}}}}\n")
@@ -428,7 +428,10 @@ def test_describe_lists_fields_with_type_default_bounds_and_description(chatmpc_
     data = json.loads(chatmpc_plugins.cli("describe", "updater/additive", "--json").stdout)
     assert data["kind"] == "updater" and data["name"] == "additive" and data["distribution"] == "chatmpc"
     fields = {f["name"]: f for f in data["fields"]}
-    assert set(fields) == {"eta0", "gamma", "flip_rule"}
+    # The paper's law, the robust law's options and the standing targets' (plugin API 1.2).
+    assert set(fields) == {"eta0", "gamma", "flip_rule", "law", "double_flip_decay", "eta_min", "eta_max",
+                           "standing_targets", "away", "target_margin"}
+    assert fields["law"]["default"] == "paper"
     assert fields["gamma"]["default"] == 0.5 and "Decay" in fields["gamma"]["description"]
     horizon = {f["name"]: f for f in json.loads(chatmpc_plugins.cli("describe", "controller/cbf_mpc", "--json").stdout)["fields"]}["horizon"]
     assert horizon == {"name": "horizon", "type": "int", "required": False, "default": 20,
