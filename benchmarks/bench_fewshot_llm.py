@@ -60,8 +60,8 @@ def read_dev(name: str) -> list[tuple[str, str]]:
 
 
 def context_for(intents_path: Path):
-    from chatmpc_core.intents import load_intents
-    from chatmpc_core.interfaces import Context, ParameterSpec
+    from chatmpc_core.language.intents import load_intents
+    from chatmpc_core.api.interfaces import Context, ParameterSpec
 
     names = sorted({k for i in load_intents(intents_path) for k in i.marker})
     return Context(base_dirs=(ROOT / "configs",), parameters=tuple(ParameterSpec(n, 0.5) for n in names))
@@ -116,7 +116,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from chatmpc_core.registry import load_registry
+    from chatmpc_core.config.registry import load_registry
 
     registry = load_registry()
     backend_block = json.loads(args.backend)

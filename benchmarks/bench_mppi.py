@@ -33,7 +33,7 @@ STATE = np.array([104.0, 45.0, math.radians(-90.0), 8.0])
 
 
 def controller(samples: int, **options):
-    from chatmpc_core.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     sets = [f"controller.samples={samples}", *(f"controller.{k}={v}" for k, v in options.items())]
     c = load_experiment(CONFIG, sets).controller

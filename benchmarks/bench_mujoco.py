@@ -52,7 +52,7 @@ TRIALS = {
 
 
 def load(config: Path, extra=()):
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     return load_experiment(config, [*QUIET, *extra])
 

@@ -34,7 +34,7 @@ CASES = {
 
 
 def experiment(config: Path, steps: int):
-    from chatmpc_core.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     return load_experiment(config, [
         "runtime.trials=1", f"runtime.max_steps={steps}", "runtime.stop_at_goal=false",
@@ -54,8 +54,8 @@ def bare(exp, steps: int) -> float:
 
 
 def runtime(exp, steps: int, listener: bool) -> float:
-    from chatmpc_core.record import RunRecord
-    from chatmpc_core.runtime import Runner, RunListener
+    from chatmpc_core.records.writer import RunRecord
+    from chatmpc_core.runtime.runner import Runner, RunListener
 
     with tempfile.TemporaryDirectory() as out:
         runner = Runner(exp, RunRecord(Path(out), exp.raw.data, {}),

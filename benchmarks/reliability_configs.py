@@ -164,7 +164,7 @@ def non_finite_accepted(path: Path) -> str:
     """The first validated setting of the config at ``path`` that is NaN or ±inf, or ''."""
     import math
 
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     exp = load_experiment(path)
     models = {"": exp.config}

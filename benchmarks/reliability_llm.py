@@ -187,7 +187,7 @@ def hostile_prompts(extractor: str, n: int, seed: int = 0) -> dict:
     bounds afterwards, latency within the interpreter's time budget."""
     import math
 
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
     from chatmpc_core.records.writer import strict_json
 
     exp = load_experiment(CONFIGS / EXTRACTOR_CONFIGS[extractor])

@@ -28,7 +28,7 @@ from typing import Any, Literal, Sequence
 from pydantic import Field, field_validator
 
 from chatmpc_core import Params, hookimpl
-from chatmpc_core.llm import Deadline, LLMBackend, LLMError, LLMTimeout, match_label
+from chatmpc_core.api.llm import Deadline, LLMBackend, LLMError, LLMTimeout, match_label
 
 Mode = Literal["completions", "chat", "choice"]
 

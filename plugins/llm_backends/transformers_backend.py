@@ -22,8 +22,8 @@ from typing import Literal, Sequence
 from pydantic import Field, model_validator
 
 from chatmpc_core import Params, hookimpl
-from chatmpc_core.errors import ComponentError
-from chatmpc_core.llm import Deadline, LLMBackend, LLMError, LLMTimeout
+from chatmpc_core.api.errors import ComponentError
+from chatmpc_core.api.llm import Deadline, LLMBackend, LLMError, LLMTimeout
 
 
 class TransformersParams(Params):

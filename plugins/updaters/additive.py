@@ -3,7 +3,7 @@
 from pydantic import Field, field_validator
 
 from chatmpc_core import hookimpl
-from chatmpc_core.updating import PerParameter, SignStepParams, SignStepUpdater
+from chatmpc_core.language.updating import PerParameter, SignStepParams, SignStepUpdater
 
 
 class AdditiveParams(SignStepParams):

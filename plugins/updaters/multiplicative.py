@@ -5,8 +5,8 @@ A step η_i > 1 is a factor (η = 2: 0.4 → 0.2 or 0.8); on a flip log η_i ←
 from pydantic import Field, field_validator
 
 from chatmpc_core import hookimpl
-from chatmpc_core.errors import ComponentError
-from chatmpc_core.updating import LOG_LAW, PerParameter, SignStepParams, SignStepUpdater
+from chatmpc_core.api.errors import ComponentError
+from chatmpc_core.language.updating import LOG_LAW, PerParameter, SignStepParams, SignStepUpdater
 
 
 class MultiplicativeParams(SignStepParams):

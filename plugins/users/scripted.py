@@ -5,7 +5,7 @@ from __future__ import annotations
 from pydantic import Field, model_validator
 
 from chatmpc_core import Observation, Params, User, hookimpl
-from chatmpc_core.errors import ComponentError
+from chatmpc_core.api.errors import ComponentError
 
 
 class DistanceBelow(Params):

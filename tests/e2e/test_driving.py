@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from chatmpc_core.config.experiment import load_experiment
+from chatmpc_core.runtime.experiment import load_experiment
 from chatmpc_core.records.writer import RunRecord
 from chatmpc_core.runtime.runner import Runner
 

@@ -15,7 +15,7 @@ FAST = ["extractor={type: regex, intents: intents/navigation.yaml}", "output.fig
 def run(config, tmp_path, overrides=()):
     """Run ``config`` through the runtime; the summary and, per trial, the plant's ``events()``
     as the trial ended."""
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
     from chatmpc_core.records.writer import RunRecord
     from chatmpc_core.runtime.runner import Runner, RunListener
 

@@ -9,7 +9,7 @@ from conftest import CONFIGS
 
 @pytest.fixture(scope="module", params=["navigation_env_a", "navigation_env_b"])
 def summary(request, tmp_path_factory):
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
     from chatmpc_core.records.writer import RunRecord
     from chatmpc_core.runtime.runner import Runner
 
@@ -68,7 +68,7 @@ GRAZING = [
 @pytest.mark.parametrize("margin, path_clear", [(0.0, False), (0.05, True)])
 def test_the_barrier_margin_keeps_the_path_between_samples_out(tmp_path, margin, path_clear):
     """With the paper's barrier the samples stay out but a step can cut the disc's edge."""
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
     from chatmpc_core.records.writer import RunRecord
     from chatmpc_core.runtime.runner import Runner
 

@@ -138,7 +138,7 @@ def test_item3_a_nan_initial_state_is_exit_2_naming_the_field(tmp_path):
 
 
 def test_item4_the_regex_extractor_is_fast_on_long_prompts_and_the_interpreter_limits_length():
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     exp = load_experiment(CONFIGS / "navigation_env_a_regex.yaml")
     took = {}
@@ -171,7 +171,7 @@ def test_item9_cbf_mpc_with_a_short_horizon_keeps_out_of_the_toy(tmp_path):
 def test_item10_an_interrupt_while_the_record_is_set_up_still_leaves_a_summary(tmp_path, monkeypatch):
     # Found by the campaign: SIGINT 0.5 s into `chatmpc run` left a folder without summary.json.
     from chatmpc_core.runtime import session
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
 
     exp = load_experiment(CONFIGS / "navigation_env_a_regex.yaml", ["output.figures=false"])
 

@@ -364,9 +364,9 @@ def test_to_frames_of_many_records(session):
 def test_a_served_session_replays_with_its_restarts_and_early_ends(tmp_path):
     """Prompts said to the run's control (as a served page does), a restarted trial and a trial
     the person ended early are replayed at the same steps, and the summary is the same."""
-    from chatmpc_core.config.experiment import load_experiment
+    from chatmpc_core.runtime.experiment import load_experiment
     from chatmpc_core.records.loader import load_record
-    from chatmpc_core.records.replay import prepare
+    from chatmpc_core.runtime.replay import prepare
     from chatmpc_core.runtime.control import RunControl, RunListener
     from chatmpc_core.runtime.session import run_session
 

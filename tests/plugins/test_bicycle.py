@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from chatmpc_core.interfaces import Context
+from chatmpc_core.api.interfaces import Context
 from chatmpc_plugins.plants.bicycle import Bicycle, BicycleParams
 
 
@@ -83,6 +83,6 @@ def test_exposes_its_model_to_model_based_controllers():
 
 
 def test_registered_through_the_entry_point():
-    from chatmpc_core.registry import load_registry
+    from chatmpc_core.config.registry import load_registry
 
     assert load_registry().get("plant", "bicycle").cls is Bicycle

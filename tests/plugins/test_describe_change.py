@@ -5,7 +5,7 @@ import pytest
 
 from conftest import CONFIGS
 from chatmpc_core import Controller
-from chatmpc_core.experiment import load_experiment
+from chatmpc_core.runtime.experiment import load_experiment
 
 
 def test_the_default_says_nothing():

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from chatmpc_core.interfaces import Context
-from chatmpc_core.llm import Deadline, LLMBackend, LLMError, LLMTimeout, match_label
+from chatmpc_core.api.interfaces import Context
+from chatmpc_core.api.llm import Deadline, LLMBackend, LLMError, LLMTimeout, match_label
 
 ROOT = Path(__file__).resolve().parents[2]
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -41,7 +41,7 @@ def tiny_model_dir(chat_template: bool = False) -> Path:
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import GPT2Config, GPT2LMHeadModel, PreTrainedTokenizerFast
 
-    from chatmpc_core.intents import load_intents
+    from chatmpc_core.language.intents import load_intents
 
     texts = []
     for name in ("navigation", "driving"):
@@ -134,7 +134,7 @@ def test_registering_backends_imports_no_model_library():
     import sys
 
     code = (
-        "import sys; from chatmpc_core.registry import load_registry; r = load_registry(); "
+        "import sys; from chatmpc_core.config.registry import load_registry; r = load_registry(); "
         "assert 'transformers' in r.names('llm_backend'); "
         "print('torch' in sys.modules, 'transformers' in sys.modules)"
     )
@@ -214,7 +214,7 @@ def test_chat_template_is_used_when_asked():
 
 @needs_torch
 def test_missing_and_invalid_models_are_located_errors(tmp_path):
-    from chatmpc_core.errors import ComponentError
+    from chatmpc_core.api.errors import ComponentError
 
     with pytest.raises(ComponentError) as exc:
         transformers_backend(model=str(tmp_path / "nowhere"))

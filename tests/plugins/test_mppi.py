@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from chatmpc_core.interfaces import Context, Environment, Obstacle
+from chatmpc_core.api.interfaces import Context, Environment, Obstacle
 from chatmpc_plugins.controllers.mppi import Mppi, MppiParams
 from chatmpc_plugins.plants.bicycle import Bicycle, BicycleParams
 
@@ -253,7 +253,7 @@ def test_torch_backend_drives_like_numpy():
 
 
 def test_needs_a_plant_with_a_kinematic_model():
-    from chatmpc_core.errors import ComponentError
+    from chatmpc_core.api.errors import ComponentError
 
     with pytest.raises(ComponentError, match="kinematic_model"):
         Mppi(MppiParams(), Context())

@@ -24,8 +24,8 @@ from pathlib import Path
 import pytest
 from test_llm_backends import _reference, needs_torch, tiny_model_dir
 
-from chatmpc_core.interfaces import Context, ParameterSpec
-from chatmpc_core.llm import LLMError, LLMTimeout
+from chatmpc_core.api.interfaces import Context, ParameterSpec
+from chatmpc_core.api.llm import LLMError, LLMTimeout
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = needs_torch
@@ -289,7 +289,7 @@ def test_the_api_key_comes_from_the_named_variable(stub, monkeypatch):
 
 
 def test_the_extractor_over_http_and_with_the_server_gone(stub):
-    from chatmpc_core.interpreter import Interpreter
+    from chatmpc_core.language.interpreter import Interpreter
     from chatmpc_plugins.extractors.fewshot_llm import FewShotLLMExtractor as X
     from chatmpc_plugins.updaters.multiplicative import MultiplicativeUpdater as U
 
