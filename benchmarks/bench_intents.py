@@ -6,6 +6,8 @@
     python benchmarks/bench_intents.py --markers            # full-marker sets: exact, wrong sign
     python benchmarks/bench_intents.py --markers --holdout  # ... and their hold-out sets
     python benchmarks/bench_intents.py --markers --round 1  # an earlier round's sets
+    python benchmarks/bench_intents.py --corpus             # the corpus's dev writers (bench_corpus.py)
+    python benchmarks/bench_intents.py --corpus --split heldout
 
 Each alternative is the experiment's config with ``--set`` overrides, scored by
 ``chatmpc_core.language.evaluation.evaluate`` (the same code as ``chatmpc eval-intents``). The
@@ -177,6 +179,9 @@ def main() -> None:
                         help="score the full-marker sets (navigation, two-part, driving) instead")
     parser.add_argument("--round", type=int, choices=sorted(MARKER_ROUNDS), default=max(MARKER_ROUNDS),
                         help="which round of full-marker sets (--markers; default: the latest)")
+    parser.add_argument("--corpus", action="store_true",
+                        help="score the corpus's writer splits: the classifiers side by side (bench_corpus.py)")
+    parser.add_argument("--split", choices=["train", "dev", "heldout"], help="--corpus: which writers (default dev)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, help="write every result here")
     args = parser.parse_args()
@@ -193,8 +198,13 @@ def main() -> None:
 
     print(f"imports: torch {torch_s:.2f} s, sentence-transformers + scikit-learn {imports_s:.2f} s; "
           f"torch threads {torch.get_num_threads()}")
-    if args.markers:
-        results = run_markers(args)
+    if args.markers or args.corpus:
+        if args.corpus:
+            from bench_corpus import run as run_corpus
+
+            results = run_corpus(args, evaluate, table_only)
+        else:
+            results = run_markers(args)
         if args.json:
             args.json.write_text(json.dumps({"imports_s": {"torch": torch_s, "libraries": imports_s},
                                              "threads": args.threads, "results": results}, indent=2))

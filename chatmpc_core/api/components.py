@@ -156,15 +156,22 @@ class IntentExtractor(Component, ABC):
     Declared capabilities (read by the interpreter and ``eval-intents``; defaults: not said):
     ``intents``, the intents it answers (``IntentSpec``: name, marker, examples), where it has a
     fixed set; ``time_budget_s``, its own time budget per prompt; ``build_seconds``, how long
-    building it took (loading and embedding)."""
+    building it took (loading and embedding); ``trainable``, it learns a model of its intents
+    that :meth:`train` can learn anew (``chatmpc train-intents``)."""
 
     intents: Sequence[Any] = ()
     time_budget_s: float | None = None
     build_seconds: float | None = None
+    trainable: bool = False
 
     @abstractmethod
     def extract(self, prompt: str) -> Intent:
         """Classify one prompt."""
+
+    def train(self, force: bool = False) -> dict:
+        """A ``trainable`` extractor's model: learned anew with ``force``, else the one it was
+        built with (read back or learned on first use). Returns a JSON-ready account of it."""
+        raise NotImplementedError(f"{type(self).__name__} learns no model of its intents")
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import typer
 from chatmpc_core.cli import running  # noqa: F401 - each module registers its commands, in this order
 from chatmpc_core.cli import inspecting  # noqa: F401, I001
 from chatmpc_core.cli import study  # noqa: F401
+from chatmpc_core.cli import training  # noqa: F401
 from chatmpc_core.cli.base import EXIT_BAD_INPUT, EXIT_FAILURE, app, guarded  # noqa: F401
 from chatmpc_core.cli.inspecting import EMPTY_PROMPT_REPLY, prompt_lines  # noqa: F401
 from chatmpc_core.cli.running import _execute  # noqa: F401

@@ -14,8 +14,10 @@ decisions:
   careful"), shared by all such pairs, so what one object's examples teach carries over to the
   others; an embedding model votes too, with a small weight.
 
-``knn`` (the paper's) and ``logreg`` (one classifier over the embedding) remain selectable, for
-comparison. Everything about the domain comes from the intents file; the negation cues are
+``aspect`` (the bundled configs' choice) learns the direction from data instead: one model,
+the sentence model's top layers tuned on labelled prompts, scores every parameter of a prompt
+(``aspect/``). ``knn`` (the paper's) and ``logreg`` (one classifier over the embedding) remain
+selectable, for comparison. Everything about the domain comes from the intents file; the negation cues are
 English function words (``sbert/lexicon.py``), the classifiers are in ``sbert/classifiers.py``,
 the built-in out-of-scope prompts in ``sbert/data/out_of_scope.txt``, the sentence model in
 ``embedding.py`` (shared with ``fewshot_llm``).
@@ -25,15 +27,13 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
-from pydantic import Field
 
-from chatmpc_core.fields import ConfigPath
-from chatmpc_core import Intent, IntentExtractor, Params, hookimpl
-from chatmpc_core.errors import ComponentError
-from chatmpc_core.intents import combine, direction_question, load_intents, load_out_of_scope, understood
+from chatmpc_core import Intent, IntentExtractor, hookimpl
+from chatmpc_core.api.errors import ComponentError
+from chatmpc_core.language.quantities import reads_targets
+from chatmpc_core.language.intents import combine, direction_question, load_intents, load_out_of_scope, understood
 from chatmpc_plugins.extractors import embedding
 from chatmpc_plugins.extractors.embedding import (  # noqa: F401  (the plugin's public names)
     DEFAULT_MODEL,
@@ -43,79 +43,15 @@ from chatmpc_plugins.extractors.embedding import (  # noqa: F401  (the plugin's 
     SentenceEmbedder,
     default_cache_dir,
 )
-from chatmpc_plugins.extractors.sbert.classifiers import Classifier, Factored, FlatLogReg, Knn, TrainingSet
-from chatmpc_plugins.extractors.sbert.lexicon import signed_terms, word_pairs  # noqa: F401
+from chatmpc_plugins.extractors.sbert.classifiers import Classifier, Factored, FitCache, FlatLogReg, Knn, TrainingSet
+from chatmpc_plugins.extractors.sbert.signs import signed_terms, word_pairs  # noqa: F401
 from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, stem, tokens
+from chatmpc_plugins.extractors.sbert.params import SbertKnnParams
 from chatmpc_plugins.extractors.sbert.parts import naming_clauses, report_clauses, split
 
 DATA = Path(__file__).parent / "sbert" / "data"
 _ASKING_ABOUT = frozenset("is are was were does do did what where which who whose when how".split())
 _SAME_THING = frozenset("it it's he he's she she's they they're which that who one".split())
-
-
-class SbertKnnParams(Params):
-    intents: ConfigPath = Field(description="Intents YAML file (relative to the config file).")
-    model: str | None = Field(
-        None,
-        description="Folder of a sentence-transformers model (relative to the config file); "
-        f"default: the packaged {DEFAULT_MODEL} ({INSTALL_HINT}).",
-    )
-    device: str = Field("cpu", description="Torch device the model runs on.")
-    classifier: Literal["factored", "logreg", "knn"] = Field(
-        "factored",
-        description="factored: group (which parameters) then direction (negation-aware); "
-        "logreg: one logistic regression on the embedding; knn: the paper's k-nearest neighbours.",
-    )
-    k: int = Field(5, ge=1, description="Neighbours voting in the knn classifier.")
-    out_of_scope: bool = Field(
-        True,
-        description="Learn a 'none' class from everyday requests the controller cannot act on: "
-        "the built-in list and the intents file's own `out_of_scope` (false drops both; "
-        "`out_of_scope_examples` still adds yours).",
-    )
-    out_of_scope_examples: ConfigPath | None = Field(
-        None, description="More out-of-scope prompts, one per line (relative to the config file)."
-    )
-    min_similarity: float = Field(
-        0.35, ge=-1, le=1,
-        description="Reject a prompt whose cosine similarity to every example is below this.",
-    )
-    max_none: float = Field(
-        0.7, ge=0, le=1,
-        description="Factored classifier, intents that are no opposite pair (places): reject when "
-        "the out-of-scope class's probability is at least this, else judge the intents' "
-        "probabilities among themselves (0.7: the out-of-scope prompts of the evaluation sets "
-        "sit above 0.9, the in-scope ones below 0.55).",
-    )
-    min_confidence: float = Field(
-        0.5, ge=0, le=1, description="Reject when the chosen intent's probability is below this."
-    )
-    min_margin: float = Field(
-        0.05, ge=0, le=1,
-        description="Reject when the best and second-best intents' probabilities differ by less.",
-    )
-    parts: bool = Field(
-        True,
-        description="Cut a prompt that names the objects of several groups into parts and set "
-        "every component it speaks of (factored classifier).",
-    )
-    ask_margin: float = Field(
-        0.1, ge=0, le=1,
-        description="Ask back instead of guessing when a parameter's two directions are closer "
-        "than this (difference of their shares of the probability).",
-    )
-    in_scope_evidence: float = Field(
-        2.0, ge=0,
-        description="A prompt that names one object of a pair of opposite intents and whose words "
-        "say a direction this strongly (the direction model's summed word weights) is in scope, "
-        "whatever the none class says (\"you nearly squished my toy!!!\"); 0 turns this off.",
-    )
-    cache: bool = Field(True, description="Keep the examples' embeddings on disk between runs.")
-    cache_dir: Path | None = Field(
-        None,
-        description="Folder for that cache, relative to the config file "
-        "(default: chatmpc/embeddings in the user's cache folder).",
-    )
 
 
 # --- the extractor ---------------------------------------------------------------------------------
@@ -133,6 +69,7 @@ def load_embedder(params: SbertKnnParams, context) -> SentenceEmbedder:
 
 
 
+@reads_targets  # numbers in a prompt become targets (chatmpc_core.language.quantities)
 class SbertKnnExtractor(IntentExtractor):
     Params = SbertKnnParams
 
@@ -158,10 +95,21 @@ class SbertKnnExtractor(IntentExtractor):
             raise ComponentError(
                 f"{path}: intent(s) {', '.join(missing)} have no examples to learn from", "intents"
             )
-        none_texts = self._out_of_scope_texts(params, context)
-        own_none = load_out_of_scope(path) if params.out_of_scope else []  # never dropped below
         self.embedder = embedder or load_embedder(params, context)
         folder = context.resolve(params.cache_dir) if params.cache_dir else default_cache_dir()
+        self.aspect = None
+        if params.classifier == "aspect":  # aspect/: one learned model scores every parameter
+            from chatmpc_plugins.extractors.aspect.classifier import AspectClassifier
+
+            builtin = read_prompts(DATA / "out_of_scope.txt")
+            self.aspect = AspectClassifier(
+                self.intents, path, self.embedder, params, builtin, self._out_of_scope_texts(params, context, False),
+                [context.resolve(p) for p in params.training_data],
+                (folder / "aspect" if params.cache_dir else folder.parent / "aspect") if params.cache else None)
+            self.build_seconds = time.perf_counter() - start
+            return
+        none_texts = self._out_of_scope_texts(params, context)
+        own_none = load_out_of_scope(path) if params.out_of_scope else []  # never dropped below
         cache = EmbeddingCache(folder if params.cache else None)
         texts = [x for i in self.intents for x in i.examples]
         labels = np.array([n for n, i in enumerate(self.intents) for _ in i.examples])
@@ -182,7 +130,8 @@ class SbertKnnExtractor(IntentExtractor):
         none_vectors = none_vectors.reshape(-1, embeddings.shape[1])
         words = getattr(self.embedder, "dictionary", None)  # a test's stand-in may have none
         data = TrainingSet(self.intents, texts, labels, embeddings, none_texts, none_vectors,
-                           words() if callable(words) else frozenset())
+                           words() if callable(words) else frozenset(),
+                           FitCache(folder / "fits") if params.cache else None)
         self.mentions = None
         if params.classifier == "knn":
             self.classifier: Classifier = Knn(data, params.k)
@@ -194,9 +143,20 @@ class SbertKnnExtractor(IntentExtractor):
                 self.mentions = self.classifier.mentions
         self.build_seconds = time.perf_counter() - start
 
+    @property
+    def trainable(self) -> bool:
+        return self.aspect is not None
+
+    def train(self, force: bool = False) -> dict:
+        """The aspect model: trained anew with ``force``; where it comes from (shipped, cache,
+        trained)."""
+        if self.aspect is None:
+            return super().train(force)
+        return self.aspect.train(force)
+
     @staticmethod
-    def _out_of_scope_texts(params: SbertKnnParams, context) -> list[str]:
-        texts = read_prompts(DATA / "out_of_scope.txt") if params.out_of_scope else []
+    def _out_of_scope_texts(params: SbertKnnParams, context, builtin: bool = True) -> list[str]:
+        texts = read_prompts(DATA / "out_of_scope.txt") if params.out_of_scope and builtin else []
         if params.out_of_scope_examples is not None:
             path = context.resolve(params.out_of_scope_examples)
             try:
@@ -208,6 +168,8 @@ class SbertKnnExtractor(IntentExtractor):
     def extract(self, prompt: str) -> Intent:
         if not prompt.strip():
             return Intent.not_understood(prompt)
+        if self.aspect is not None:
+            return self.aspect.extract(prompt)
         e = self.embedder.encode([prompt])[0]
         similarity = float((self.examples @ e).max())
         p, p_none = self.classifier.scores(prompt, e)

@@ -12,11 +12,12 @@ import pytest
 
 from conftest import CONFIGS, ROOT
 from chatmpc_core import Context, ParameterSpec
-from chatmpc_core.evaluation import evaluate_extractor, read_dataset
-from chatmpc_core.errors import ConfigError
-from chatmpc_core.intents import load_intents, load_out_of_scope, pick_option
+from chatmpc_core.language.evaluation import evaluate_extractor, read_dataset
+from chatmpc_core.api.errors import ConfigError
+from chatmpc_core.language.intents import load_intents, load_out_of_scope, pick_option
 from chatmpc_plugins.extractors.embedding import load_embedder
-from chatmpc_plugins.extractors.sbert.lexicon import CONTACT, PERMIT, Speller, signed_terms
+from chatmpc_plugins.extractors.sbert.lexicon import CONTACT, PERMIT, Speller
+from chatmpc_plugins.extractors.sbert.signs import signed_terms
 from chatmpc_plugins.extractors.sbert.parts import mention_words, report_clauses, split
 from chatmpc_plugins.extractors.sbert_knn import SbertKnnExtractor
 
@@ -189,7 +190,7 @@ def test_clauses_about_all_of_them_echoes_and_repeats():
 
 
 def test_reports_found_in_clauses_of_their_own_do_not_give_way():
-    from chatmpc_core.intents import IntentSpec, combine
+    from chatmpc_core.language.intents import IntentSpec, combine
 
     front = IntentSpec(name="front", marker={"front": 1}, yields_to=["left"])
     left = IntentSpec(name="left", marker={"left": 1})

@@ -12,7 +12,8 @@ from typing import Protocol
 import numpy as np
 
 from chatmpc_core.language.intents import IntentSpec
-from chatmpc_plugins.extractors.sbert.lexicon import Vocabulary, stem, tokens
+from chatmpc_plugins.extractors.sbert.lexicon import stem, tokens
+from chatmpc_plugins.extractors.sbert.signs import Vocabulary
 from chatmpc_plugins.extractors.sbert.parts import mention_words
 
 

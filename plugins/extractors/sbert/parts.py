@@ -15,7 +15,8 @@ import re
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, REPORT_ONLY, spell_out, stem, tokens
+from chatmpc_plugins.extractors.sbert.lexicon import FUNCTION_WORDS, spell_out, stem, tokens
+from chatmpc_plugins.extractors.sbert.signs import REPORT_ONLY
 
 CONNECTIVES = frozenset(
     "but and while whereas though although however yet plus nor except instead when because since".split()

@@ -1,0 +1,81 @@
+"""The classifiers side by side on the corpus's writer splits (``bench_intents.py --corpus``).
+
+    python benchmarks/bench_intents.py --corpus                   # dev writers
+    python benchmarks/bench_intents.py --corpus --split heldout   # the held-out writers (once)
+
+Each alternative is the experiment's config with ``--set`` overrides, scored on one split of
+``configs/corpus/<domain>.tsv`` by ``chatmpc_core.runtime.scoring.evaluate`` (as
+``chatmpc eval-intents CONFIG configs/corpus/<domain>.tsv --split SPLIT``). Columns: in scope (exact
+marker), one component, several (two-part, two places), out of scope rejected, driving remarks about
+what is behind, passed, beside, gone or clear (none prompts matching ``REMARKS``) rejected, any
+wrong sign, asked back, p50 wall and thread ms per prompt, build seconds.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+CORPUS = ROOT / "configs" / "corpus"
+REMARKS = re.compile(
+    r"\b(behind|passed|past|passing|clear|cleared|nothing|rear|back there|gone|went away|ran off|beside|"
+    r"next to|alongside|o'?clock)\b", re.IGNORECASE)
+"""Driving remarks that must never create an obstacle; only to pick them out for this figure."""
+
+
+def alternatives(domain: str, table: Path) -> dict[str, list[str]]:
+    sbert = ["extractor.type=sbert_knn", f"extractor.intents={ROOT / 'configs' / 'intents' / f'{domain}.yaml'}"]
+    aspect = [*sbert, "extractor.classifier=aspect", f"extractor.training_data=[{CORPUS / f'{domain}.tsv'}]"]
+    no_rejection = ["extractor.out_of_scope=false", "extractor.min_similarity=-1",
+                    "extractor.min_confidence=0", "extractor.min_margin=0"]
+    return {
+        "paper: knn, table examples, no rejection": [
+            "extractor.type=sbert_knn", f"extractor.intents={table}", "extractor.classifier=knn", *no_rejection],
+        "knn, all examples": [*sbert, "extractor.classifier=knn"],
+        "factored (lexicon, parts, questions)": [*sbert, "extractor.classifier=factored"],
+        "aspect, trained, with lexicon features": [*aspect, "extractor.lexicon_features=256"],
+        "aspect, trained (default)": aspect,
+    }
+
+
+def _remarks_rejected(result: dict, dataset: Path, split: str) -> float | None:
+    from chatmpc_core.language.evaluation import read_dataset
+
+    remarks = {s.prompt for s in read_dataset(dataset, split=split) if s.intent == "none" and REMARKS.search(s.prompt)}
+    if not remarks:
+        return None
+    moved = {e["prompt"] for e in result["errors"] if e["expected"] == "none" and e["got"] != "question"}
+    return 1 - len(remarks & moved) / len(remarks)
+
+
+def run(args, evaluate, table_only) -> list[dict]:
+    import tempfile
+
+    split = args.split or "dev"
+    pct = lambda v: "     —" if v is None else f"{100 * v:5.1f}%"  # noqa: E731
+    header = (f"{'domain':<11} {'alternative':<42} {'in scope':>8} {'one':>6} {'several':>7} {'rej':>6} "
+              f"{'remarks':>7} {'wrong':>6} {'asked':>6} {'p50 ms':>7} {'cpu ms':>7} {'build s':>8}")
+    print(f"split: {split}")
+    print(header)
+    print("-" * len(header))
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for domain in args.domain or ("navigation", "driving"):
+            config = ROOT / "configs" / ("navigation_env_a.yaml" if domain == "navigation" else "driving_case1.yaml")
+            table = table_only(ROOT / "configs" / "intents" / f"{domain}.yaml", Path(tmp))
+            dataset = CORPUS / f"{domain}.tsv"
+            for name, overrides in alternatives(domain, table).items():
+                if args.only and args.only not in name:
+                    continue
+                r = evaluate(config, dataset, overrides, split)
+                m = r["markers"]
+                remarks = _remarks_rejected(r, dataset, split) if domain == "driving" else None
+                build = r["build_seconds"]["extractor"]
+                print(f"{domain:<11} {name:<42} {pct(r['accuracy']):>8} {pct(m['single']['exact_match'])} "
+                      f"{pct(m['multi']['exact_match']):>7} {pct(r['rejection_rate'])} {pct(remarks):>7} "
+                      f"{pct(m['wrong_sign'])} {pct(r['question_rate'])} {r['latency_ms']['p50']:7.2f} "
+                      f"{r['cpu_ms']['median']:7.2f} {'' if build is None else f'{build:8.2f}'}", flush=True)
+                results.append({"domain": domain, "split": split, "alternative": name, "overrides": overrides,
+                                "remarks_rejected": remarks, **r})
+    return results
