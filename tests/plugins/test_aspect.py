@@ -217,3 +217,31 @@ intents:
   left: {marker: {left: 1}, examples: [Something on the left.]}
   right: {marker: {right: 1}, examples: [Something on the right.]}
 """)
+
+
+def test_a_progress_bar_only_on_a_terminal(monkeypatch):
+    import io
+    import sys
+
+    from chatmpc_plugins.extractors.aspect.store import terminal_progress
+
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    assert terminal_progress("pets") is None  # a pipe, a log, a test: nothing drawn
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.setattr(sys, "stderr", Terminal())
+    bar = terminal_progress("pets")
+    assert bar is not None
+    bar("reading the prompts", 0.5)
+    bar("training, epoch 1/1", 1.0)  # completes and stops the bar
+
+
+def test_training_can_be_switched_off(tmp_path, monkeypatch):
+    from chatmpc_plugins.extractors.aspect.store import NO_TRAINING
+
+    monkeypatch.setenv(NO_TRAINING, "1")
+    with pytest.raises(ComponentError, match="training is off"):
+        pets_extractor(tmp_path)

@@ -92,8 +92,8 @@ class SbertKnnParams(Params):
     )
     cache: bool = Field(
         True,
-        description="Keep the examples' embeddings, and the classifiers fitted on them, on disk "
-        "between runs (a run on the same examples neither embeds nor fits them again).",
+        description="Keep the examples' embeddings, and the classifiers fitted or trained on them, on "
+        "disk between runs (a run on the same examples neither embeds, fits nor trains them again).",
     )
     cache_dir: Path | None = Field(
         None,
