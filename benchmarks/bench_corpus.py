@@ -24,9 +24,14 @@ REMARKS = re.compile(
 """Driving remarks that must never create an obstacle; only to pick them out for this figure."""
 
 
-def alternatives(domain: str, table: Path) -> dict[str, list[str]]:
+def alternatives(domain: str, table: Path, split: str) -> dict[str, list[str]]:
+    """The classifiers compared. Scored on the dev writers, the aspect models learn from the train
+    writers only (the models the settings were chosen with); on the held-out writers, from train
+    and dev, as the shipped model does."""
     sbert = ["extractor.type=sbert_knn", f"extractor.intents={ROOT / 'configs' / 'intents' / f'{domain}.yaml'}"]
-    aspect = [*sbert, "extractor.classifier=aspect", f"extractor.training_data=[{CORPUS / f'{domain}.tsv'}]"]
+    splits = "[train]" if split in ("train", "dev") else "[train, dev]"
+    aspect = [*sbert, "extractor.classifier=aspect", f"extractor.training_data=[{CORPUS / f'{domain}.tsv'}]",
+              f"extractor.training_splits={splits}"]
     no_rejection = ["extractor.out_of_scope=false", "extractor.min_similarity=-1",
                     "extractor.min_confidence=0", "extractor.min_margin=0"]
     return {
@@ -34,8 +39,8 @@ def alternatives(domain: str, table: Path) -> dict[str, list[str]]:
             "extractor.type=sbert_knn", f"extractor.intents={table}", "extractor.classifier=knn", *no_rejection],
         "knn, all examples": [*sbert, "extractor.classifier=knn"],
         "factored (lexicon, parts, questions)": [*sbert, "extractor.classifier=factored"],
-        "aspect, trained, with lexicon features": [*aspect, "extractor.lexicon_features=256"],
-        "aspect, trained (default)": aspect,
+        "aspect, with lexicon features": [*aspect, "extractor.lexicon_features=256"],
+        "aspect (the bundled configs')": aspect,
     }
 
 
@@ -49,7 +54,7 @@ def _remarks_rejected(result: dict, dataset: Path, split: str) -> float | None:
     return 1 - len(remarks & moved) / len(remarks)
 
 
-def run(args, evaluate, table_only) -> list[dict]:
+def run(args, evaluate, table_only, allow_folder) -> list[dict]:
     import tempfile
 
     split = args.split or "dev"
@@ -61,11 +66,12 @@ def run(args, evaluate, table_only) -> list[dict]:
     print("-" * len(header))
     results = []
     with tempfile.TemporaryDirectory() as tmp:
+        allow_folder(tmp)
         for domain in args.domain or ("navigation", "driving"):
             config = ROOT / "configs" / ("navigation_env_a.yaml" if domain == "navigation" else "driving_case1.yaml")
             table = table_only(ROOT / "configs" / "intents" / f"{domain}.yaml", Path(tmp))
             dataset = CORPUS / f"{domain}.tsv"
-            for name, overrides in alternatives(domain, table).items():
+            for name, overrides in alternatives(domain, table, split).items():
                 if args.only and args.only not in name:
                     continue
                 r = evaluate(config, dataset, overrides, split)

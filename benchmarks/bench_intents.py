@@ -42,6 +42,13 @@ NO_REJECTION = ["extractor.out_of_scope=false", "extractor.min_similarity=-1",
                 "extractor.min_confidence=0", "extractor.min_margin=0"]
 
 
+def allow_folder(folder: str) -> None:
+    """Let the configs read the table-only intents files written into ``folder``."""
+    from chatmpc_core.config.loading import ALLOW_PATH_ENV
+
+    os.environ[ALLOW_PATH_ENV] = os.pathsep.join(p for p in (os.environ.get(ALLOW_PATH_ENV), folder) if p)
+
+
 def table_only(intents: Path, folder: Path) -> Path:
     """A copy of ``intents`` with only the paper's table examples."""
     import yaml
@@ -202,7 +209,7 @@ def main() -> None:
         if args.corpus:
             from bench_corpus import run as run_corpus
 
-            results = run_corpus(args, evaluate, table_only)
+            results = run_corpus(args, evaluate, table_only, allow_folder)
         else:
             results = run_markers(args)
         if args.json:
@@ -215,6 +222,7 @@ def main() -> None:
     print(header)
     print("-" * len(header))
     with tempfile.TemporaryDirectory() as tmp:
+        allow_folder(tmp)
         for domain in args.domain or sorted(DOMAINS, reverse=True):
             config, intents = DOMAINS[domain]
             table = table_only(intents, Path(tmp))

@@ -166,6 +166,10 @@ def test_labelled_files_and_corpus_files_give_one_sign_per_aspect(tmp_path):
     # Only the train split; a parameter these intents do not move is 0 for all of theirs.
     assert [(r.text, r.signs) for r in rows] == [("Mind the cat.", (-1, 0)), ("The dog bites.", (0, -1)),
                                                  ("Mind the vase.", (0, 0))]
+    both = data.read_labelled(corpus, intents, aspects, "training_data", ("train", "dev"))
+    assert [r.text for r in both] == ["Mind the cat.", "Go near the dog.", "The dog bites.", "Mind the vase."]
+    with pytest.raises(ComponentError, match="no labelled prompts in split heldout"):
+        data.read_labelled(corpus, intents, aspects, "training_data", ("heldout",))
 
 
 def test_joined_prompts_speak_of_two_aspects_with_both_labels():

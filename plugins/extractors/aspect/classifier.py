@@ -33,13 +33,13 @@ def encoder_of(embedder) -> BertEncoder:
 
 def training_rows(intents: Sequence[IntentSpec], aspects: Sequence[data.Aspect], intents_path: Path,
                   builtin_none: Sequence[str], extra_none: Sequence[str], labelled: Sequence[Path],
-                  out_of_scope: bool, settings: Settings) -> list[data.Row]:
+                  out_of_scope: bool, settings: Settings, splits: Sequence[str] = (data.TRAIN_SPLIT,)) -> list[data.Row]:
     rows = data.from_intents(intents, aspects)
     none = list(data.without_aspect_words(builtin_none, aspects)) if out_of_scope else []
     none += load_out_of_scope(intents_path) if out_of_scope else []
     rows += data.out_of_scope_rows([*none, *extra_none], aspects)
     for path in labelled:
-        rows += data.read_labelled(path, intents, aspects, "training_data")
+        rows += data.read_labelled(path, intents, aspects, "training_data", splits)
     rows = data.unique(rows)
     return rows + data.joined(rows, min(settings.joined, len(rows) // 2), settings.seed)
 
@@ -60,7 +60,7 @@ class AspectClassifier:
             if not path.is_file():
                 raise ComponentError(f"training data not found: {path}", "training_data")
         self.rows = training_rows(intents, self.aspects, intents_path, builtin_none, extra_none, labelled,
-                                  params.out_of_scope, self.settings)
+                                  params.out_of_scope, self.settings, params.training_splits)
         self.label = intents_path.stem
         self.cache = cache
         self.identity = model_identity(self.encoder.folder)

@@ -4,7 +4,8 @@ prompts, each with one sign per aspect.
 A training set is the intents file's examples (each with its intent's marker), its
 ``out_of_scope`` prompts and the built-in everyday requests (every aspect 0), the labelled files
 named in the extractor's ``training_data`` (``label<TAB>prompt``, or a corpus file with writer
-and split columns, of which only the ``train`` split is read), and prompts joined from two of
+and split columns, of which the splits named in ``training_splits`` are read, ``train`` by
+default), and prompts joined from two of
 those that speak of different aspects ("<one>, but <other>"), so that the model learns to tell
 the parts of a prompt apart rather than give every aspect the direction of the whole.
 """
@@ -84,12 +85,13 @@ def is_corpus(path: Path) -> bool:
     return tuple(first.lower().split("\t")) == CORPUS_HEADER
 
 
-def read_labelled(path: Path, intents: Sequence[IntentSpec], aspects: Sequence[Aspect], field: str) -> list[Row]:
-    """The labelled prompts of ``path`` (its ``train`` split for a corpus file); intent labels
+def read_labelled(path: Path, intents: Sequence[IntentSpec], aspects: Sequence[Aspect], field: str,
+                  splits: Sequence[str] = (TRAIN_SPLIT,)) -> list[Row]:
+    """The labelled prompts of ``path`` (the rows of ``splits`` for a corpus file); intent labels
     count through their intent's marker, ``none`` as every aspect 0."""
     markers = {i.name: i.marker for i in intents}
     try:
-        samples = read_dataset(path, set(markers), None, TRAIN_SPLIT if is_corpus(path) else None)
+        samples = read_dataset(path, set(markers), None, ",".join(splits) if is_corpus(path) else None)
     except ConfigError as exc:
         raise ComponentError("; ".join(str(p) for p in exc.problems), field) from None
     rows = []

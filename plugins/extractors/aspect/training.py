@@ -2,9 +2,9 @@
 on the rows of a training set, deterministically for a given seed.
 
 The lower layers stay as they are, so every prompt is read through them once, before the first
-epoch; the tuned layers start from the packaged model's own. Torch runs on one thread while
-training (the same result on any machine with the same libraries, and no thread contention on a
-shared one) and is restored after.
+epoch; the tuned layers start from the packaged model's own. Torch runs on ``Settings.threads``
+threads while training, whatever the machine has (the same split of the work, so the same result
+on any machine with the same libraries), and is restored after.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ class Settings:
     tuned_layers: int = 3
     heads: int = 4
     hidden: int = 256
-    epochs: int = 12
+    epochs: int = 8
     min_steps: int = 300
     """Small training sets get more epochs, so that the head takes at least this many steps."""
     batch: int = 32
@@ -41,13 +41,15 @@ class Settings:
     layer_learning_rate: float = 2e-4
     weight_decay: float = 0.01
     dropout: float = 0.1
-    label_smoothing: float = 0.0
+    label_smoothing: float = 0.1
     lexicon_features: int = 0
     """Also give the head the lexicon's signed words (``sbert/lexicon.py``), hashed into this
     many dimensions (0: the model reads the prompt alone)."""
     joined: int = 1000
     """Prompts joined from two rows (at most half the rows' number)."""
     seed: int = 0
+    threads: int = 2
+    """Torch threads while training (part of the key: another number sums in another order)."""
 
     def steps_per_epoch(self, rows: int) -> int:
         return max(1, math.ceil(rows / self.batch))
@@ -150,7 +152,7 @@ def train(encoder: BertEncoder, phrases: Sequence[str], rows: Sequence[Row], set
     states = encode_lower(encoder, [r.text for r in rows], settings.tuned_layers, progress)
     means, words = aspect_vectors(encoder, phrases)
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    torch.set_num_threads(settings.threads)
     try:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(settings.seed)

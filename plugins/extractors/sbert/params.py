@@ -36,7 +36,13 @@ class SbertKnnParams(Params):
         default_factory=list,
         description="Aspect classifier: labelled prompts to learn from besides the intents' examples "
         "(relative to the config file): 'label<TAB>prompt' lines as for eval-intents, or a corpus "
-        "file (writer, split, label, prompt) of which the train split is read.",
+        "file (writer, split, label, prompt) of which the splits in training_splits are read.",
+    )
+    training_splits: list[str] = Field(
+        default_factory=lambda: ["train"], min_length=1,
+        description="Aspect classifier: the writer splits of a corpus file in training_data that are "
+        "learned from (the bundled configs: train and dev, the splits the settings were chosen on; "
+        "never heldout, which measures writers the model never read).",
     )
     train_seed: int = Field(0, description="Aspect classifier: the seed of its training.")
     lexicon_features: int = Field(
