@@ -22,6 +22,12 @@ The closed loop and the direct solves alternate ``--repeats`` times so that both
 machine load; each figure is the median over all steps and repeats. ``act_over_daqp`` is
 act_ms / daqp_direct_ms. ``act_ms_by_solver`` times the closed loop with every solver.
 One thread: BLAS and Clarabel are limited to one before numpy is imported.
+
+``kernels`` says which code ran the controller's per-step numeric work (field ``kernels``:
+``numba`` when it is installed, else ``numpy``; ``--kernels`` chooses) and, for numba, the
+seconds a fresh process takes to import numba and compile every kernel with an empty cache
+(``cold_s``: the first-ever build of a controller), to do the same from the cache that left
+(``warm_s``: every later build), and to import numba alone (``import_s``).
 """
 
 from __future__ import annotations
@@ -34,6 +40,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "RAYO
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -45,11 +54,31 @@ from chatmpc_plugins.plants.double_integrator import DoubleIntegrator  # noqa: E
 SOLVERS = ("daqp", "osqp", "clarabel")
 
 
+KERNELS = "auto"
+
+
 def build(horizon: int, solver: str = "daqp", backend: str = "direct"):
     plant = DoubleIntegrator(DoubleIntegrator.Params(dt=0.2, x0=(-5, -5, 0, 0)), Context())
     obstacles = (Obstacle("vase", (-1, -3), 0.5), Obstacle("toy", (-3, -1), 0.5))
     ctx = Context(environment=Environment(obstacles=obstacles, goal=(0, 0)), plant=plant)
-    return plant, CbfMpc(CbfMpc.Params(horizon=horizon, solver=solver, backend=backend), ctx)
+    params = CbfMpc.Params(horizon=horizon, solver=solver, backend=backend, kernels=KERNELS)
+    return plant, CbfMpc(params, ctx)
+
+
+def compile_times() -> dict[str, float]:
+    """Seconds for a fresh process to import numba and compile the kernels (empty cache), to do
+    it again from the cache that left, and to import numba alone."""
+    build_code = ("import time; t = time.perf_counter(); from chatmpc_plugins.controllers import cbf_kernels; "
+                  "cbf_kernels.warm_up(); print(time.perf_counter() - t)")
+    import_code = "import time; t = time.perf_counter(); import numba; print(time.perf_counter() - t)"
+    with tempfile.TemporaryDirectory() as folder:
+        env = {**os.environ, "NUMBA_CACHE_DIR": folder}
+
+        def seconds(code: str) -> float:
+            done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            return float(done.stdout)
+
+        return {"cold_s": seconds(build_code), "warm_s": seconds(build_code), "import_s": seconds(import_code)}
 
 
 def closed_loop(horizon: int, steps: int, solver: str, capture: bool):
@@ -193,7 +222,11 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--kernels", choices=("auto", "numba", "numpy"), default="auto",
+                        help="the controller's field kernels (default auto: numba when installed)")
     args = parser.parse_args()
+    global KERNELS
+    KERNELS = args.kernels
 
     act, direct, by_solver = [], {}, {s: [] for s in SOLVERS}
     for _ in range(args.repeats):
@@ -214,6 +247,7 @@ def main() -> None:
         "steps": args.steps,
         "repeats": args.repeats,
         "solver": ctrl.backend,
+        "kernels": {"path": ctrl.kernels, **(compile_times() if ctrl.kernels == "numba" else {})},
         "qp": f"{qp.nvar} variables, {qp.nvar} bounds + {qp.m} barrier rows",
         "fallbacks": fallbacks,
         "threads": 1,
@@ -236,6 +270,10 @@ def main() -> None:
     for solver, ms in result["act_ms_by_solver"].items():
         print(f"{'act with solver ' + solver:<46} {ms:8.3f}")
     print(f"act / daqp_direct: {result['act_over_daqp']:.2f}")
+    kernels = result["kernels"]
+    print(f"kernels: {kernels['path']}" + ("" if kernels["path"] == "numpy" else
+          f" (first build {kernels['cold_s']:.2f} s with an empty cache, then {kernels['warm_s']:.2f} s; "
+          f"import numba {kernels['import_s']:.2f} s)"))
     print("max |u_act - u_direct|: " + ", ".join(f"{k} {v:.1e}" for k, v in result["max_input_difference"].items()))
 
 

@@ -24,8 +24,10 @@ from chatmpc_plugins.controllers.cbf_condensed import prediction
 class _Braking:
     """Positions over ``horizon`` steps of "follow these inputs, then brake", on the exact model."""
 
-    def __init__(self, A, B, centers: np.ndarray, radii: np.ndarray, horizon: int, bound: float) -> None:
+    def __init__(self, A, B, centers: np.ndarray, radii: np.ndarray, horizon: int, bound: float,
+                 kernels=None) -> None:
         nx, nu = B.shape
+        self.kernels = kernels  # the module cbf_kernels (the check compiled), or None: numpy
         self.A, self.B, self.nx, self.nu, self.H, self.bound = A, B, nx, nu, horizon, bound
         self.centers, self.radii, self.r2 = centers, radii, radii**2
         Phi, Gam, _ = prediction(A, B, horizon, np.zeros(nx))
@@ -47,6 +49,11 @@ class _Braking:
         self._reach = np.array(
             [bound * float(np.linalg.norm(g.reshape(2, horizon, nu).sum(axis=2), axis=0).sum()) for g in pos_gain]
         )
+        if kernels is not None:  # the same data, packed for the kernel
+            self._obst = np.ascontiguousarray(np.column_stack([centers, radii, radii**2]).reshape(len(radii), 4))
+            self._tail_all = np.ascontiguousarray(np.vstack([self._brake_inputs, self._brake_positions, self._drift]))
+            self._AB = np.ascontiguousarray(np.hstack([A, B]))
+            self._work = np.empty(2 * nx + nu)
 
     def _maps(self, length: int) -> tuple[np.ndarray, np.ndarray]:
         """(positions (2L, nx + nu L), last state (nx, nx + nu L)) for a plan of L inputs."""
@@ -101,6 +108,11 @@ class _Braking:
         are rolled out here."""
         if not len(self.radii):
             return True
+        if self.kernels is not None and states is not None and states.shape[1]:
+            return self.kernels.can_stop(
+                np.ascontiguousarray(states.T), self._obst, self._reach, self._tail_all, self._AB, self.H,
+                self.nu, float(self.bound), self._work,
+            )
         if states is None:
             planned, last, length = self._plan(x, inputs)
         else:

@@ -21,15 +21,39 @@ the tests (its objective and barrier rows, and the same closed loops as Clarabel
 
 from __future__ import annotations
 
+import importlib.util
+import warnings
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from chatmpc_core import ComponentError
 from chatmpc_plugins.controllers.cbf_solvers import ADAPTERS
 
 
 if TYPE_CHECKING:
     from chatmpc_plugins.controllers.cbf_params import CbfMpcParams
+
+
+def compiled_kernels(choice: str):
+    """The module ``cbf_kernels``, its kernels compiled (or loaded from the cache), for
+    ``kernels: numba``, or ``auto`` with numba installed; None for the numpy path."""
+    if choice == "numpy" or (choice == "auto" and importlib.util.find_spec("numba") is None):
+        return None
+    try:
+        from chatmpc_plugins.controllers import cbf_kernels
+
+        cbf_kernels.warm_up()
+    except Exception as exc:  # noqa: BLE001 - numba missing, or it cannot compile here
+        if choice == "auto":
+            warnings.warn(f"cbf_mpc: numba kernels unavailable ({type(exc).__name__}: {exc}); using numpy",
+                          RuntimeWarning, stacklevel=2)
+            return None
+        raise ComponentError(
+            f"kernels 'numba' needs a working numba (pip install numba): {type(exc).__name__}: {exc}; "
+            "kernels: numpy runs without it", "kernels",
+        ) from None
+    return cbf_kernels
 
 
 def prediction(A: np.ndarray, B: np.ndarray, H: int, drift: np.ndarray):
@@ -64,8 +88,10 @@ class _Condensed:
     coefficients; the bounds l = K h are one product with the matrix K of those coefficients.
     """
 
-    def __init__(self, A, B, goal_state, obstacles, params: CbfMpcParams, theta: np.ndarray):
+    def __init__(self, A, B, goal_state, obstacles, params: CbfMpcParams, theta: np.ndarray, kernels=None):
         nx, nu = B.shape
+        self.kernels = kernels  # the module cbf_kernels (compiled data and states), or None: numpy
+        self.checks_finite = kernels is not None  # solve() then reports a non-finite plan itself
         H, n = params.horizon, len(obstacles)
         self.nx, self.nu, self.H, self.n = nx, nu, H, n
         self.nvar, self.bound = H * nu, params.input_bound
@@ -115,14 +141,25 @@ class _Condensed:
         self._G = np.empty((self.m, self.nvar))
         self._W = np.empty((self.m, 2, H))
         self._W2 = self._W.reshape(self.m, 2 * H)
-        # The bounds of the live rows, obstacle by obstacle, then the rows no input changes.
-        self._lower_all = np.empty(self.m + self.dead.size * n)
+        # DAQP's lower bounds (the inputs', then the live rows' obstacle by obstacle, which are
+        # the solver's own buffer), then the rows no input changes.
+        self._bounds_lower = np.empty(self.nvar + self.m + self.dead.size * n)
+        self._bounds_lower[: self.nvar] = -self.bound
+        self.bounded_lower = self._bounds_lower[: self.nvar + self.m]
+        self._lower_all = self._bounds_lower[self.nvar :]
         self.lower = self._lower_all[: self.m]
         self._dead_lower = self._lower_all[self.m :]
         self._R = np.empty((2, H + 1))
         self._t = np.empty((2, H + 1))
         self._rf = np.empty(H + 1)
         self._z = np.empty(H * nx)
+        if kernels is not None:  # the same data, packed for the kernels
+            self._lin = np.ascontiguousarray(np.hstack([self._from_e0, self._from_1[:, None]]))
+            self._steps = np.concatenate([self.live, self.dead]).astype(np.intp)
+            self._obst = np.zeros((n, 3))
+            self._obst[:, :2] = c
+            self._no_reference = np.zeros((H, 2))
+            self._E = self._z.reshape(H, nx).T  # the plan's states (nx, H), a view of the buffer
         self.set_theta(theta)
         self.adapter = ADAPTERS[params.solver](self, params.solver_options)
         self.load(goal_state + 1.0, None)
@@ -145,9 +182,19 @@ class _Condensed:
         self._K2 = np.ascontiguousarray(np.broadcast_to(Kg[:, None, :], (n * L, 2, H)))
         owner = np.repeat(np.arange(n), L)
         self._KC = np.ascontiguousarray(self._K2 * self._c[owner][:, :, None])
+        if self.kernels is not None:
+            self._obst[:, 2] = keep
 
     def load(self, x: np.ndarray, reference: np.ndarray | None) -> None:
         """Keep x(k) and the reference (H, 2) of the next solve (the data are built there)."""
+        if self.kernels is not None:  # the kernels read exactly these shapes (no bounds checks)
+            if reference is not None:
+                reference = np.ascontiguousarray(reference, dtype=float)
+            if np.shape(x) != (self.nx,) or (reference is not None and reference.shape != (self.H, 2)):
+                raise ValueError(
+                    f"cbf_mpc: the state must have shape ({self.nx},) and the reference ({self.H}, 2); got "
+                    f"{np.shape(x)} and {None if reference is None else reference.shape}"
+                )
         self.e0 = x - self.goal_state
         self.reference = reference
 
@@ -173,8 +220,13 @@ class _Condensed:
             status, u = self.adapter.solve(q, G, lower - 0.5 * tolerance)
         if u is None:
             return status, None, None
-        z = np.matmul(self._Gam, u, out=self._z)
-        z += self._free
+        if self.kernels is not None:
+            if not self.kernels.states(self._Gam, u, self._free, self._z):
+                return "solver_error (non-finite solution)", None, None
+            return status, u.reshape(self.H, self.nu).T, self._E
+        else:
+            z = np.matmul(self._Gam, u, out=self._z)
+            z += self._free
         return status, u.reshape(self.H, self.nu).T, z.reshape(self.H, self.nx).T
 
     # --- data -------------------------------------------------------------------------------
@@ -182,6 +234,14 @@ class _Condensed:
     def data(self):
         """(q, G (m, nvar), l (m,), largest violation of the rows no input changes); q, G and l
         are buffers of this QP, overwritten by the next call."""
+        if self.kernels is not None:
+            reference = self.reference
+            violation = self.kernels.condensed_data(
+                self.e0, self.goal_state, self._no_reference if reference is None else reference,
+                reference is not None, self._lin, self._out, self.H, self.nvar, self._obst, self._steps,
+                self.live.size, self._gains, self._G, self._lower_all, self._R,
+            )
+            return self._q, self._G, self.lower, violation
         np.matmul(self._from_e0, self.e0, out=self._out)
         self._out += self._from_1
         F, R, t = self._F, self._R, self._t  # R: tangent points (x row, y row), p0 first

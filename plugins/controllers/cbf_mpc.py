@@ -32,29 +32,33 @@ Solvers (field ``solver``). The same QP is solved, in one of two equivalent form
 
 * ``daqp`` (the default): the QP condensed onto the inputs (module ``cbf_condensed``: states and
   h eliminated through the linear model; 2H variables, the input bounds and one row per obstacle
-  and step) solved by the dual active-set solver DAQP (module ``cbf_solvers``), afresh each step:
-  on this QP that is as fast as updating a kept workspace (``solver_options: {warm_start:
-  true}`` keeps one per episode, started from the last active set). Active-set solutions are
-  exact, so its plans are Clarabel's to Clarabel's tolerance. Dense, its cost grows as H³:
-  beyond a horizon of about 100 ``clarabel`` is faster.
+  and step) solved afresh each step by the dual active-set solver DAQP (module ``cbf_solvers``;
+  ``solver_options: {warm_start: true}`` keeps a workspace per episode, no faster here). Its
+  solutions are exact: plans are Clarabel's to Clarabel's tolerance. Dense, its cost grows as
+  H³: beyond a horizon of about 100 ``clarabel`` is faster.
 * ``osqp``: the condensed QP solved by OSQP (ADMM, tolerances 1e-8), one workspace per episode
   updated in place and warm-started from the last primal and dual solution.
 * ``clarabel``: the cvxpy problem (module ``cbf_qp``), built once with θ, the linearisation and
-  x0 as ``cp.Parameter``; DPP thanks to an auxiliary variable h[o, i] (a parameter times a
-  variable), so ``set_theta`` never recompiles. Each step maps the parameter values to
-  Clarabel's data with the affine map cvxpy compiled (checked against cvxpy's own problem data
-  when built; a mismatch uses ``problem.solve``), updates a persistent
-  ``clarabel.DefaultSolver`` in place and solves it (interior point: no warm start).
+  x0 as ``cp.Parameter`` (DPP thanks to an auxiliary variable h[o, i], so ``set_theta`` never
+  recompiles); each step maps the parameters to Clarabel's data with the affine map cvxpy
+  compiled (checked when built; a mismatch uses ``problem.solve``) and solves a persistent
+  ``clarabel.DefaultSolver`` updated in place (interior point: no warm start).
 
 On the condensed QP a barrier row counts as met within the solver's tolerance (1e-6 m² for
 DAQP, 1e-5 for OSQP), as an interior-point solver's plans meet it: a QP infeasible by less is
 solved once more with its rows relaxed by half that. ``backend="cvxpy"`` calls ``problem.solve``
-with the chosen solver every step (the reference: slower, same plans). ``solver_options`` are
-the chosen solver's settings, checked when the controller is built (a misspelt one is an error
-naming it); the slack QP below is always Clarabel's, with ``solver_options`` only under
-``solver: clarabel``. cvxpy and Clarabel are imported only when the slack QP or ``solver:
-clarabel`` needs them. ``benchmarks/bench_cbf_mpc.py`` times ``act`` against the solvers called
-directly on the same QPs.
+with the chosen solver every step (the reference). ``solver_options`` are the chosen solver's
+settings, checked when the controller is built (a misspelt one is an error naming it); the
+slack QP below is always Clarabel's, with ``solver_options`` only under ``solver: clarabel``.
+cvxpy and Clarabel are imported only when the slack QP or ``solver: clarabel`` needs them.
+
+Kernels (field ``kernels``). With ``daqp`` or ``osqp`` the step's own numeric work (the
+condensed QP's data, the plan's states, the braking-room check, the kept plan) runs in numba
+kernels (module ``cbf_kernels``) when ``kernels`` is ``numba``, or ``auto`` (the default) and
+numba is installed; else in numpy, with the same plans (to 1e-12). numba is imported, and the
+kernels compiled or loaded from the user's cache folder, when the controller is built, never in
+a step. ``benchmarks/bench_cbf_mpc.py`` times ``act`` against the solvers called directly on
+the same QPs.
 
 Why a check beyond the horizon. The barrier condition binds only over the horizon: with a short
 horizon the robot may speed towards an obstacle along a plan that is safe for H steps and end in
@@ -72,14 +76,9 @@ while it is clipped and an obstacle is within reach):
 * else the slack QP's plan from the current state is applied (fallback ``"soft_barrier"``,
   status "optimal; cannot stop in time") when it enters no obstacle.
 
-The slack QP ("rescue", module ``cbf_rescue``, built when first needed) has the same model,
-input bounds and barrier over ``rescue_horizon`` steps, both barrier conditions soft with exact
-L1 penalties in two tiers: the decay rate h_{i+1} ≥ (1 - θ) h_i - σ_i (1e3 per unit) and staying
-out h_{i+1} ≥ -ρ, ρ the deepest entry into each obstacle (1e6 per unit). It is always feasible;
-it is linearised first about the plan it starts from followed by braking and then about its own
-plan, up to four rounds (each keeps or lowers the entry, as a plan is feasible for the QP
-linearised about itself). When every ρ is zero its plan keeps every predicted position outside
-every disc of radius R + margin (the tangents under-estimate h).
+The slack QP ("rescue", module ``cbf_rescue``, built when first needed, where it is described)
+has the same model, input bounds and barrier over ``rescue_horizon`` steps, the barrier soft
+with exact L1 penalties; it is always feasible, and its plan enters no obstacle when it can.
 
 Fallback. ``act`` never raises on a solver failure (a status other than optimal /
 optimal_inaccurate, an exception from the solver, or a non-finite solution) of both the solve
@@ -120,6 +119,7 @@ import numpy as np
 
 from chatmpc_core import Action, ComponentError, Controller, LinearModelPlant, ParameterSpec, hookimpl
 from chatmpc_plugins.controllers.cbf_params import _PAPER_THETA0, CbfMpcParams
+from chatmpc_plugins.controllers.cbf_plan import keep_plan
 from chatmpc_plugins.controllers.cbf_qp import _DirectClarabel, _Problem  # noqa: F401  (patched by tests)
 from chatmpc_plugins.controllers.cbf_rescue import _ENTRY_TOLERANCE
 from chatmpc_plugins.controllers.cbf_solvers import check_options
@@ -149,6 +149,12 @@ class CbfMpc(Controller):
         self.A, self.B = A, B
         # A misspelt setting must stop the run here, not turn every step into a fallback.
         check_options(params.solver, params.solver_options)
+        # Compiled here, if at all, never in a step (module cbf_kernels).
+        self._condensed = params.backend == "direct" and params.solver != "clarabel"
+        self._kernels = None
+        if self._condensed and params.kernels != "numpy":
+            from chatmpc_plugins.controllers.cbf_condensed import compiled_kernels
+            self._kernels = compiled_kernels(params.kernels)
         nx = A.shape[0]
         self.goal_state = np.zeros(nx)
         self.goal_state[:2] = context.environment.goal
@@ -169,13 +175,8 @@ class CbfMpc(Controller):
         else:
             initial = {n: float(theta0) for n in names}
         self._specs = tuple(
-            ParameterSpec(
-                name=n,
-                initial=float(initial[n]),
-                lower=lower,
-                upper=upper,
-                description=f"CBF decay rate for {n}; smaller keeps more distance",
-            )
+            ParameterSpec(name=n, initial=float(initial[n]), lower=lower, upper=upper,
+                          description=f"CBF decay rate for {n}; smaller keeps more distance")
             for n in names
         )
         self._theta = np.array([s.initial for s in self._specs], dtype=float)
@@ -191,10 +192,9 @@ class CbfMpc(Controller):
         self.compile_count = 0
         # Solves retried with tangents at the current position after the shifted plan's failed.
         self.relinearisations = 0
-        self._plan_u: np.ndarray | None = None
-        self._plan_p: np.ndarray | None = None
+        # The last plan followed: inputs, positions padded with the last one (module cbf_plan).
+        self._plan_u = self._plan_p = None
         self._since_plan = 0
-        self._ref_index: dict[tuple[int, int], np.ndarray] = {}
 
     # --- Controller -------------------------------------------------------------------------
 
@@ -214,6 +214,11 @@ class CbfMpc(Controller):
         if self._cvxpy is None:  # the condensed solvers do without it; built for reference
             self._cvxpy = _Problem(self.A, self.B, self.goal_state, self._obstacles, self.params, self._theta)
         return self._cvxpy.problem
+
+    @property
+    def kernels(self) -> str:
+        """Which code runs the step's numeric work: 'numba' (compiled kernels) or 'numpy'."""
+        return "numpy" if self._kernels is None else "numba"
 
     @property
     def backend(self) -> str:
@@ -300,7 +305,7 @@ class CbfMpc(Controller):
         if self._plan_u is not None and shift < len(self._plan_u):
             self._since_plan = shift
             u = self._plan_u[shift].copy()
-            plan = self._plan_p[np.minimum(np.arange(shift, shift + qp.H + 1), len(self._plan_p) - 1)]
+            plan = self._plan_p[shift : shift + self.params.horizon + 1].copy()
             return Action(u, self._ms(start), "shifted_plan", status, plan)
 
         if rescue is not None:
@@ -319,11 +324,11 @@ class CbfMpc(Controller):
 
     def _adopt(self, U, E, x, start, fallback, status) -> Action:
         """Follow a freshly solved plan: keep it for the shifted-plan fallback, apply u_0."""
-        plan_p = np.concatenate((x[None, :2], E[:2].T))
-        self._plan_u, self._plan_p, self._since_plan = U.T.copy(), plan_p, 0
-        bound = self.params.input_bound
-        u = np.minimum(np.maximum(U[:, 0], -bound), bound)
-        return Action(u, self._ms(start), fallback, status, plan_p.copy())
+        self._plan_p, self._plan_u, u, plan = keep_plan(
+            U, E, x, self.params.horizon, self.params.input_bound, self._kernels
+        )
+        self._since_plan = 0
+        return Action(u, self._ms(start), fallback, status, plan)
 
     def _braking(self):
         """The braking-room check (module ``cbf_braking``), built on first use."""
@@ -332,7 +337,8 @@ class CbfMpc(Controller):
 
             qp = self._ensure_built()
             self._braking_check = _Braking(
-                self.A, self.B, qp.centers, qp.radii, self.params.rescue_horizon, self.params.input_bound
+                self.A, self.B, qp.centers, qp.radii, self.params.rescue_horizon, self.params.input_bound,
+                self._kernels,
             )
         return self._braking_check
 
@@ -357,7 +363,7 @@ class CbfMpc(Controller):
         except Exception as exc:  # noqa: BLE001 - the loop must go on whatever the solver does
             return f"solver_error ({type(exc).__name__})", None, None
         # A sum is finite only if every entry is (NaN and ±inf propagate; overflow is no plan).
-        if U is not None and not math.isfinite(U.sum() + E.sum()):
+        if U is not None and not qp.checks_finite and not math.isfinite(U.sum() + E.sum()):
             return "solver_error (non-finite solution)", None, None
         return status, U, E
 
@@ -366,8 +372,7 @@ class CbfMpc(Controller):
             args = (self.A, self.B, self.goal_state, self._obstacles, self.params, self._theta)
             from chatmpc_plugins.controllers.cbf_condensed import _Condensed
 
-            condensed = self.params.backend == "direct" and self.params.solver != "clarabel"
-            self._qp = _Condensed(*args) if condensed else _Problem(*args)
+            self._qp = _Condensed(*args, kernels=self._kernels) if self._condensed else _Problem(*args)
             self.compile_count += 1
         return self._qp
 
@@ -379,12 +384,7 @@ class CbfMpc(Controller):
         """p̄ for predicted steps 1..H: the plan computed ``shift`` steps ago, moved on."""
         if self._plan_p is None:
             return None
-        last = len(self._plan_p) - 1
-        index = self._ref_index.get((shift, last))
-        if index is None:
-            index = np.minimum(np.arange(1, self.params.horizon + 1) + shift, last)
-            self._ref_index[(shift, last)] = index
-        return self._plan_p[index]
+        return self._plan_p[shift + 1 : shift + 1 + self.params.horizon]
 
     @staticmethod
     def _ms(start: float) -> float:

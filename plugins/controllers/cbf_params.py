@@ -83,6 +83,15 @@ class CbfMpcParams(Params):
             "or swerve."
         ),
     )
+    kernels: Literal["auto", "numba", "numpy"] = Field(
+        "auto",
+        description=(
+            "How the per-step numeric work of solver daqp or osqp (the condensed QP's data, the "
+            "plan's states, the braking-room check) runs: 'numba' compiled kernels (about 2x "
+            "faster steps; compiled once and cached in the user's cache folder), 'numpy', or "
+            "'auto' (default): numba when it is installed. Same plans either way."
+        ),
+    )
     backend: Literal["direct", "cvxpy"] = Field(
         "direct",
         description=(

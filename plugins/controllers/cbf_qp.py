@@ -102,6 +102,7 @@ class _Problem:
 
         self.solver = params.solver
         self.exact_states = False  # the solver's states meet the model to its tolerance only
+        self.checks_finite = False  # the controller checks the solution is finite
         self.solver_options = cvxpy_options(params.solver, params.solver_options)
         self.values: dict[int, np.ndarray] = {}
         self.set_theta(theta)

@@ -1,6 +1,15 @@
 """The slack QP that CBF-MPC solves when its barrier QP cannot keep an obstacle out.
 
 See "Why a check beyond the horizon" in :mod:`chatmpc_plugins.controllers.cbf_mpc`.
+
+The slack QP ("rescue", built by the controller when first needed) has the same model,
+input bounds and barrier over ``rescue_horizon`` steps, both barrier conditions soft with exact
+L1 penalties in two tiers: the decay rate h_{i+1} ≥ (1 - θ) h_i - σ_i (1e3 per unit) and staying
+out h_{i+1} ≥ -ρ, ρ the deepest entry into each obstacle (1e6 per unit). It is always feasible;
+it is linearised first about the plan it starts from followed by braking and then about its own
+plan, up to four rounds (each keeps or lowers the entry, as a plan is feasible for the QP
+linearised about itself). When every ρ is zero its plan keeps every predicted position outside
+every disc of radius R + margin (the tangents under-estimate h).
 """
 
 from __future__ import annotations

@@ -165,17 +165,27 @@ class _Daqp:
         self.P = np.ascontiguousarray(qp.P)
         self.nvar = qp.nvar
         self.bupper = np.concatenate([np.full(qp.nvar, qp.bound), np.full(qp.m, _DAQP_INF)])
-        self.blower = np.concatenate([np.full(qp.nvar, -qp.bound), np.zeros(qp.m)])
+        # The QP writes its rows' bounds into this buffer itself (after the inputs' bounds):
+        # a step copies nothing on the way to DAQP.
+        self.blower = qp.bounded_lower
+        self._in_place = qp.lower
         self.model = None
         self.fresh = True
-
-    def solve(self, q: np.ndarray, G: np.ndarray, lower: np.ndarray):
         import daqp
 
-        self.blower[self.nvar :] = lower
+        self._daqp = daqp  # its solve looked up at every call (tests patch it)
+
+    def solve(self, q: np.ndarray, G: np.ndarray, lower: np.ndarray):
+        if lower is not self._in_place:  # the retry's relaxed bounds
+            self.blower[self.nvar :] = lower
         if not self.warm:
-            u, _, exitflag, _ = daqp.solve(self.P, q, G, self.bupper, self.blower, **self.settings)
+            if self.settings:
+                u, _, exitflag, _ = self._daqp.solve(self.P, q, G, self.bupper, self.blower, **self.settings)
+            else:  # an empty ** costs as much as the rest of this method
+                u, _, exitflag, _ = self._daqp.solve(self.P, q, G, self.bupper, self.blower)
         elif self.fresh or self.model is None:
+            import daqp
+
             self.fresh, self.model = False, None
             model = daqp.Model()
             model.settings = self.settings
