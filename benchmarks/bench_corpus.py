@@ -34,12 +34,14 @@ def alternatives(domain: str, table: Path, split: str) -> dict[str, list[str]]:
               f"extractor.training_splits={splits}"]
     no_rejection = ["extractor.out_of_scope=false", "extractor.min_similarity=-1",
                     "extractor.min_confidence=0", "extractor.min_margin=0"]
+    lexicon = {"aspect, with lexicon features": [*aspect, "extractor.lexicon_features=256"]} if splits == "[train]" else {}
+    # The lexicon's features lost on the dev writers (docs/intents.md): the held-out writers score the choice only.
     return {
         "paper: knn, table examples, no rejection": [
             "extractor.type=sbert_knn", f"extractor.intents={table}", "extractor.classifier=knn", *no_rejection],
         "knn, all examples": [*sbert, "extractor.classifier=knn"],
         "factored (lexicon, parts, questions)": [*sbert, "extractor.classifier=factored"],
-        "aspect, with lexicon features": [*aspect, "extractor.lexicon_features=256"],
+        **lexicon,
         "aspect (the bundled configs')": aspect,
     }
 

@@ -41,6 +41,9 @@ controller:
 extractor:
   type: sbert_knn          # driving_case*_regex.yaml use the patterns instead
   intents: intents/driving.yaml
+  classifier: aspect       # trained on the corpus's train and dev writers, shipped (docs/intents.md)
+  training_data: [corpus/driving.tsv]
+  training_splits: [train, dev]
 updater:
   type: additive             # θ(τ+1) = θ(τ) + s(τ): a report adds 1 to one a_i
   eta0: 1.0

@@ -48,6 +48,9 @@ controller:
 extractor:
   type: sbert_knn
   intents: intents/driving.yaml
+  classifier: aspect       # trained on the corpus's train and dev writers, shipped (docs/intents.md)
+  training_data: [corpus/driving.tsv]
+  training_splits: [train, dev]
 updater:
   type: additive
   eta0: 1.0

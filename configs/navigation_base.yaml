@@ -25,6 +25,9 @@ controller:
 extractor:
   type: sbert_knn          # all-MiniLM-L6-v2 embeddings, offline; *_regex.yaml use patterns instead
   intents: intents/navigation.yaml
+  classifier: aspect       # trained on the corpus's train and dev writers, shipped (docs/intents.md)
+  training_data: [corpus/navigation.tsv]
+  training_splits: [train, dev]
 updater:
   type: multiplicative   # θ ← η^s θ with η = 2: "separate from the vase" takes θ_vase 0.4 → 0.2
   eta0: 2.0
