@@ -54,8 +54,11 @@ def test_chat_with_a_person_at_the_terminal(chatmpc, tmp_path):
 
 def test_prompts_piped_ahead_of_quit_are_answered_before_it_stops(chatmpc, tmp_path):
     out = tmp_path / "chat"
+    # The factored classifier asks back about a bare "The vase." (the aspect model rejects it): the
+    # question and its answer piped ahead of quit are what is tested here.
     result = chatmpc("chat", CONFIGS / "navigation_env_a.yaml", "--out", out, "--set",
-                     "output.figures=false", input="Separate from the vase.\nThe vase.\nmore\nquit\n")
+                     "output.figures=false", "--set", "extractor.classifier=factored",
+                     input="Separate from the vase.\nThe vase.\nmore\nquit\n")
     assert result.returncode == 0, result.stderr
     assert "Keeping more distance from the vase: θ_vase 0.40 → 0.20" in result.stdout
     assert "More distance from the vase, or less?" in result.stdout
