@@ -134,7 +134,8 @@ environment:
   obstacles:
     - {{name: cat, center: [-1.0, -3.0], radius: 0.5}}
     - {{name: dog, center: [-3.0, -1.0], radius: 0.5}}
-extractor: {{type: sbert_knn, intents: pets.yaml, classifier: aspect, train_epochs: 15, cache_dir: cache}}
+extractor: {{type: sbert_knn, intents: pets.yaml, classifier: aspect, train_epochs: 15, cache_dir: cache,
+            training_data: []}}
 """)
     runner = CliRunner()
     kept = runner.invoke(app, ["train-intents", str(config), "--json"])
