@@ -4,9 +4,9 @@
     python benchmarks/noisy_users_report.py runs/sweeps/noisy_users
 
 Per law, wrong-prompt and missing-prompt rate: how many users converge, their mean prompts (and
-that over the same law's noiseless mean), how often the law's own noiseless bound (Theorem 2 for
-the paper's law, R1 for the robust law) is exceeded, and how many users stay within B/(1 − 3p)
-(Theorem R2's count when every wrong prompt is undone in three prompts). Then the closed-loop
+that over the same law's noiseless mean and over the paper's law's), how often the law's own
+noiseless bound (Theorem 2 for the paper's law, R1 for the robust law) is exceeded, and how many
+users stay within B/(1 − 2p) (Theorem R2's count when every wrong prompt costs two prompts). Then the closed-loop
 coupled case of environment A. Exits 1 when a row it reads is missing from the folder.
 """
 
@@ -43,17 +43,18 @@ def updater_table(rows: list[dict], block: str) -> list[str]:
     for (law, p, miss), runs in cells.items():
         if p == 0:
             noiseless[(law, miss)] = statistics.fmean(r["prompts"] for r in runs if r["converged"])
-    out = ["| law | p_wrong | p_missing | users | converged | mean prompts (converged) | × noiseless | noiseless bound exceeded | within B/(1−3p) |",
-           "|---|---|---|---|---|---|---|---|---|"]
+    out = ["| law | p_wrong | p_missing | users | converged | mean prompts (converged) | × noiseless | × paper's noiseless | noiseless bound exceeded | within B/(1−2p) |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for (law, p, miss), runs in sorted(cells.items()):
         done = [r for r in runs if r["converged"]]
         mean = statistics.fmean(r["prompts"] for r in done) if done else float("nan")
         bounded = [r for r in runs if r["bound_corrected"] is not None]
         exceeded = sum(r["prompts"] > r["bound_corrected"] or not r["converged"] for r in bounded)
-        within = sum(r["converged"] and r["prompts"] <= r["bound_corrected"] / (1 - 3 * p) for r in bounded) if p < 1 / 3 else 0
+        within = sum(r["converged"] and r["prompts"] <= r["bound_corrected"] / (1 - 2 * p) for r in bounded) if p < 1 / 2 else 0
         ratio = mean / noiseless[(law, miss)] if (law, miss) in noiseless else float("nan")
+        paper = mean / noiseless[("paper", miss)] if ("paper", miss) in noiseless else float("nan")
         out.append(f"| {law} | {p:.0%} | {miss:.0%} | {len(runs)} | {len(done) / len(runs):.1%} | {mean:.1f} | "
-                   f"{ratio:.2f} | {exceeded / max(len(bounded), 1):.1%} | {within / max(len(bounded), 1):.1%} |")
+                   f"{ratio:.2f} | {paper:.2f} | {exceeded / max(len(bounded), 1):.1%} | {within / max(len(bounded), 1):.1%} |")
     return out
 
 

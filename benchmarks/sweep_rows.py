@@ -26,14 +26,18 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 REFERENCE = ROOT / "tests" / "data" / "sweep_reference.jsonl"
 # Sweep file → (draws per cell, closed-loop trials at most).
-SHRINK = {"theory.yaml": (4, None), "closed_loop.yaml": (1, 2)}
+SHRINK = {"theory.yaml": (4, None), "closed_loop.yaml": (1, 2), "noisy_users.yaml": (4, 2)}
 
 
 def _shrink(data: dict, draws: int, trials: int | None) -> dict:
+    """Fewer draws per cell; fewer trials in the closed-loop blocks (a sweep whose blocks mix
+    both kinds gets its closed-loop ones one draw each)."""
+    mixed = any(b.get("kind", data.get("kind")) != "closed_loop" for b in data.get("blocks") or [data])
     for block in [data, *(data.get("blocks") or [])]:
+        loop = block.get("kind", data.get("kind")) == "closed_loop"
         if "draws" in block or block is data:
-            block["draws"] = min(int(block.get("draws", draws)), draws)
-        if trials is not None:
+            block["draws"] = min(int(block.get("draws", draws)), 1 if loop and mixed else draws)
+        if trials is not None and (loop or not mixed):
             block["max_trials"] = trials
     return data
 

@@ -1,6 +1,6 @@
 """The robust sign-step law: the paper's law that takes a misunderstood prompt back.
 
-Theorem R1 (noiseless bound) and Theorem R2 (a wrong reversal followed by three right prompts is
+Theorem R1 (noiseless bound) and Theorem R2 (a wrong reversal followed by two right prompts is
 undone exactly) are property-tested here; docs/theory.md states them and the sweep measures them.
 """
 
@@ -16,7 +16,7 @@ from chatmpc_core import Context, ParameterSpec
 from chatmpc_core.api.errors import ComponentError
 from chatmpc_core.language import theory
 from chatmpc_core.language.robust import Memory, RobustRule, Wall, robust_one
-from chatmpc_core.language.updating import ADDITIVE_LAW
+from chatmpc_core.language.updating import ADDITIVE_LAW, LOG_LAW
 from chatmpc_plugins.updaters.additive import AdditiveUpdater
 from chatmpc_plugins.updaters.multiplicative import MultiplicativeUpdater
 
@@ -47,7 +47,9 @@ def test_done_when_a_misread_prompt_costs_the_robust_law_little():
     robust = vase_after(multiplicative(eta0=2.0, gamma=0.5, law="robust"), signs)
     assert after_two == pytest.approx(0.1)
     assert paper == pytest.approx(0.0707, abs=1e-4)  # the paper's law: γ² for good
-    assert robust <= after_two / 2 and robust == pytest.approx(0.025)
+    # The misread prompt costs two: the second right one refutes it (tentatively, without
+    # stepping onto where it was said) and the last three halve θ from 0.05.
+    assert robust <= after_two / 2 and robust == pytest.approx(0.0125)
 
 
 def test_the_paper_law_stays_the_default_bit_for_bit():
@@ -66,7 +68,9 @@ def test_the_paper_law_stays_the_default_bit_for_bit():
 
 def test_a_refuted_prompt_is_replayed_where_it_was_said():
     spec = ParameterSpec("a", 0.0)
-    rule, state = RobustRule(0.5, None, 1.0), (0.0, 1.0, 0, Memory())
+    # Without tentative refutations (as for a wall tried once): the step stops on the wall and the
+    # prompt said there refutes it.
+    rule, state = RobustRule(0.5, None, 1.0, False), (0.0, 1.0, 0, Memory())
     whats = []
     for s in (+1, +1, -1, +1, +1, +1):  # the third is wrong
         theta, eta, last, mem, what = robust_one(ADDITIVE_LAW, *state, s, 0.25, rule, spec, False)
@@ -148,11 +152,13 @@ def test_a_step_that_misread_prompts_shrank_far_from_any_wall_grows_back():
 
 
 def tolerance_run(updater, specs, star, eps, choose, rounds):
-    """A noiseless tolerance user (Assumption 2) against ``updater``: (prompts, converged, refuted),
-    where ``refuted`` also counts steps that grew after a first flip (never, noiselessly)."""
+    """A noiseless tolerance user (Assumption 2) against ``updater``: (prompts, converged, refuted,
+    tentative), where ``refuted`` also counts steps that grew after a first flip and tentative
+    refutations that the next prompt did not take back (never, noiselessly); ``tentative``: how
+    many tentative refutations were made."""
     state = updater.initial(specs)
     names = [s.name for s in specs]
-    refuted = 0
+    refuted = tentative = 0
     for prompts in range(rounds):
         flipped = {n: bool(state.memory.get("robust", {}).get(n, Memory()).up) and
                    bool(state.memory["robust"][n].down) for n in names}
@@ -160,18 +166,27 @@ def tolerance_run(updater, specs, star, eps, choose, rounds):
                  for n in names}
         out = [n for n in names if wants[n]]
         if not out:
-            return prompts, True, refuted
+            return prompts, True, refuted, tentative
         marker = wants if choose == "all" else {out[0]: wants[out[0]]}
+        pending = {n: state.memory.get("robust", {}).get(n, Memory()).alt for n in names}
         for n, sign in marker.items():  # would this prompt refute a wall? (robust_one's test)
             if not sign:
+                continue
+            if pending[n] is not None:
+                # A tentative refutation: the next prompt turns back, and the law takes the state
+                # it would have had on the wall (a noiseless user says there what it said before).
+                refuted += sign != -state.last_sign[n]
                 continue
             ahead = state.memory.get("robust", {}).get(n, Memory()).ahead(sign)
             y = updater.law.forward(state.theta[n])
             refuted += bool(ahead) and sign * (y - ahead[-1].y) >= -1e-9 * (abs(y) + abs(updater.law.step_size(state.eta[n])))
         before = state
         state = updater.update(state, marker)
-        refuted += sum(flipped[n] and state.eta[n] > before.eta[n] for n in names)
-    return rounds, False, refuted
+        made = {n for n in names if state.memory.get("robust", {}).get(n, Memory()).alt is not None}
+        tentative += len(made)
+        refuted += sum(flipped[n] and state.eta[n] > before.eta[n] and n not in made and pending[n] is None
+                       for n in names)
+    return rounds, False, refuted, tentative
 
 
 value = st.floats(-10, 10, allow_nan=False)
@@ -197,7 +212,7 @@ def test_theorem_r1_the_noiseless_bound_is_never_exceeded(data, q, choose, bound
     row = lambda d: np.array([[d[n] for n in names]])  # noqa: E731
     bound = theory.robust_bound(row(theta0) - row(star), row(eta0), 2 * row(eps), np.full((1, q), gamma),
                                 choose != "all", 0.5, row(eta_max))[0]
-    prompts, converged, refuted = tolerance_run(updater, specs, star, eps, choose, int(bound) + 10)
+    prompts, converged, refuted, _ = tolerance_run(updater, specs, star, eps, choose, int(bound) + 10)
     assert converged and prompts <= bound
     assert refuted == 0  # a noiseless user never contradicts a wall, nor needs a step back
 
@@ -211,8 +226,61 @@ def test_theorem_r1_holds_for_the_multiplicative_law_in_log_coordinates(star, re
     width = math.log((star + eps) / (star - eps))
     bound = theory.robust_bound(np.array([[-math.log(star)]]), np.array([[math.log(eta0)]]), np.array([[width]]),
                                 np.array([[gamma]]), True)[0]
-    prompts, converged, _ = tolerance_run(updater, specs, {"a": star}, {"a": eps}, "first", int(bound) + 10)
+    prompts, converged, *_ = tolerance_run(updater, specs, {"a": star}, {"a": eps}, "first", int(bound) + 10)
     assert converged and prompts <= bound
+
+
+@settings(max_examples=300, deadline=None)
+@given(theta0=value, star=value, eps=st.floats(1e-3, 1.0), eta0=st.floats(0.05, 5.0), gamma=st.floats(0.05, 0.95),
+       lower=st.floats(0, 3), log=st.booleans())
+@example(theta0=0.0, star=1.3, eps=0.01, eta0=1.0, gamma=0.5, lower=3.0, log=False)  # makes tentative ones
+def test_tentative_refutations_leave_a_noiseless_users_prompts_as_they_were(theta0, star, eps, eta0, gamma, lower,
+                                                                            log):
+    # The same noiseless user with and without the rule: every tentative refutation is taken back
+    # at the next prompt, which the user says as it would have on the wall.
+    law = LOG_LAW if log else ADDITIVE_LAW
+    if log:
+        theta0, star, eta0 = math.exp(theta0 / 5), math.exp(star / 5), 1.0 + eta0
+    spec = ParameterSpec("a", theta0, min(theta0, star) - lower if not log else 1e-3, math.inf)
+
+    def run(tentative):
+        state, n, made = (theta0, eta0, 0, Memory()), 0, 0
+        rule = RobustRule(0.5, None, eta0, tentative)
+        while n < 2000:
+            s = 0 if abs(state[0] - star) <= eps else (-1 if state[0] > star else 1)
+            if not s:
+                return n, made
+            *state, what = robust_one(law, *state, s, gamma, rule, spec, False)
+            made += what == "tentative"
+            n += 1
+        return n, made
+
+    (with_rule, made), (without, none) = run(True), run(False)
+    assert with_rule == without and none == 0
+
+
+def test_a_tentative_refutation_is_confirmed_by_going_on_and_taken_back_by_turning_back():
+    spec, rule = ParameterSpec("a", 0.0), RobustRule(0.5, None, 1.0)
+    state = (0.0, 1.0, 0, Memory())
+    for s in (+1, +1, -1, +1):  # the third is the misread one: the law is now half way back
+        *state, what = robust_one(ADDITIVE_LAW, *state, s, 0.25, rule, spec, False)
+    assert state[0] == pytest.approx(1.875) and what == "double_flip"
+    # "Up" again: the step would land on 2, where "down" was said; it is refuted there and now.
+    *tentative, what = robust_one(ADDITIVE_LAW, *state, +1, 0.25, rule, spec, False)
+    assert what == "tentative" and tentative[0] == pytest.approx(3.0) and tentative[1] == 1.0
+    assert tentative[3].alt is not None
+    # Going on confirms it: the state is that of a run without the misread prompt.
+    *confirmed, what = robust_one(ADDITIVE_LAW, *tentative, +1, 0.25, rule, spec, False)
+    assert confirmed[0] == pytest.approx(4.0) and confirmed[3].alt is None
+    # Turning back: the law is where a step onto 2 and "down" said there would have left it.
+    on_wall = robust_one(ADDITIVE_LAW, *state, +1, 0.25, RobustRule(0.5, None, 1.0, False), spec, False)
+    assert on_wall[0] == pytest.approx(2.0)
+    expected = robust_one(ADDITIVE_LAW, *on_wall[:4], -1, 0.25, rule, spec, False)
+    *back, what = robust_one(ADDITIVE_LAW, *tentative, -1, 0.25, rule, spec, False)
+    assert back[:3] == pytest.approx(expected[:3]) and what == expected[4] == "flip"
+    assert back[3].up[-1].y == pytest.approx(2.0) and back[3].up[-1].tried
+    # A wall confirmed so is not refuted tentatively again: the step stops on it.
+    assert back[3].up[-1].tried
 
 
 def test_the_robust_bound_is_the_papers_for_gamma_at_least_a_half():
@@ -231,7 +299,7 @@ def test_the_robust_bound_is_the_papers_for_gamma_at_least_a_half():
 @given(theta0=value, star=value, eps=st.floats(1e-3, 1.0), eta0=st.floats(0.05, 5.0),
        gamma=st.floats(0.05, 0.95), k=st.integers(1, 40))
 @example(theta0=0.0, star=1.5, eps=1 / 3, eta0=1.1, gamma=1 / 3, k=2)  # the way back enters the interval
-def test_theorem_r2_a_wrong_reversal_costs_at_most_three_prompts_and_is_undone(theta0, star, eps, eta0, gamma, k):
+def test_theorem_r2_a_wrong_reversal_costs_at_most_two_prompts_and_is_undone(theta0, star, eps, eta0, gamma, k):
     updater = additive(eta0=eta0, gamma=gamma, law="robust")
     state = updater.initial([ParameterSpec("a", theta0)])
     right = lambda st_: 0 if abs(st_.theta["a"] - star) <= eps else (-1 if st_.theta["a"] > star else 1)  # noqa: E731
@@ -247,16 +315,36 @@ def test_theorem_r2_a_wrong_reversal_costs_at_most_three_prompts_and_is_undone(t
     held = noisy.memory["robust"]["a"].held == -s
     if held:  # it contradicted a wall: θ stayed, and the next right prompt forgets it
         assert noisy.theta == state.theta
-    for _ in range(1 if held else 3):
+    for _ in range(1 if held else 2):
         if right(noisy) == 0:
             # The way back passed through the person's interval: satisfied sooner, no prompt more.
             assert abs(noisy.theta["a"] - star) <= eps
             return
         assert right(noisy) == s
         noisy = updater.update(noisy, {"a": s})
-    assert noisy.theta["a"] == pytest.approx(once.theta["a"], rel=1e-9, abs=1e-9 * (abs(star) + eta0))
-    assert noisy.eta == once.eta and noisy.last_sign == once.last_sign
-    assert noisy.memory["robust"]["a"].flip == once.memory["robust"]["a"].flip
+    if right(noisy) == 0 and right(once) != 0:
+        return  # the way back ended in the person's interval: satisfied sooner
+    # Where the right prompt alone was itself a tentative refutation, the noisy run may be in the
+    # state on the wall that it stands for (which a noiseless next prompt takes).
+    got = direct(noisy)
+    same = [w for w in {direct(once), settled(once)} if got[1:] == w[1:]
+            and got[0] == pytest.approx(w[0], rel=1e-9, abs=1e-9 * (abs(star) + eta0))]
+    assert same, (got, direct(once), settled(once))
+
+
+def direct(state):
+    return state.theta["a"], state.eta["a"], state.last_sign["a"], state.memory["robust"]["a"].flip
+
+
+def settled(state):
+    """(θ, η, last sign, flip flag) of parameter "a", or, after a tentative refutation, those of
+    the state on the wall it stands for (which the next prompt takes if it turns back, and a
+    noiseless user's next prompt does)."""
+    mem = state.memory["robust"]["a"]
+    if mem.alt is not None:
+        theta, eta, last, on_wall = mem.alt
+        return theta, eta, last, on_wall.flip
+    return direct(state)
 
 
 # --- the sweep -------------------------------------------------------------------------------------

@@ -28,7 +28,7 @@ def test_a_prompt_read_the_wrong_way_is_taken_back():
     assert [m for m, _ in robust] == [-1, -1, +1, -1, -1, -1, -1]  # the extractor's signs
     after_two = robust[1][1]
     assert after_two == pytest.approx(0.1)
-    assert robust[-1][1] <= after_two / 2  # the robust law: 0.025
+    assert robust[-1][1] <= after_two / 2  # the robust law: 0.0125
     assert paper[-1][1] == pytest.approx(0.0707, abs=1e-4)  # the paper's law: 0.071
 
 
