@@ -255,7 +255,7 @@ def test_tentative_refutations_leave_a_noiseless_users_prompts_as_they_were(thet
             n += 1
         return n, made
 
-    (with_rule, made), (without, none) = run(True), run(False)
+    (with_rule, _made), (without, none) = run(True), run(False)
     assert with_rule == without and none == 0
 
 
