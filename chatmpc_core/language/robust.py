@@ -27,8 +27,9 @@ more of them):
   prompt about it decides: going on confirms it; turning back shows the wall was right, and the
   law takes the state it would have had on the wall with that sign said there (the wall is then
   marked, and never refuted tentatively again). A noiseless user says on such a wall what it
-  said there before, and says the same past it, so its prompt count is exactly as without the
-  rule, and a misread reversal costs two prompts instead of three;
+  said there before, and says the same past it, so its prompt count is as without the rule (up
+  to a wall within rounding of the edge of its interval), and a misread reversal costs two
+  prompts instead of three;
 * a replay brings back the step stored at the wall, but at most 1/(min(γ, δ) δ) times the
   present one (what a misread prompt and the double flip after it take);
 * with no wall ahead (no opposite sign stands unrefuted), consecutive same-sign prompts grow the

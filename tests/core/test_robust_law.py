@@ -233,7 +233,9 @@ def test_theorem_r1_holds_for_the_multiplicative_law_in_log_coordinates(star, re
 @settings(max_examples=300, deadline=None)
 @given(theta0=value, star=value, eps=st.floats(1e-3, 1.0), eta0=st.floats(0.05, 5.0), gamma=st.floats(0.05, 0.95),
        lower=st.floats(0, 3), log=st.booleans())
-@example(theta0=0.0, star=1.3, eps=0.01, eta0=1.0, gamma=0.5, lower=3.0, log=False)  # makes tentative ones
+@example(theta0=0.0, star=1.3, eps=0.01, eta0=2.5, gamma=0.5, lower=3.0, log=False)  # makes a tentative one
+@example(theta0=0.10859142852459736, star=4.96875, eps=0.10859142852459736, eta0=4.96875,
+         gamma=0.10859142852459736, lower=0.0, log=False)  # a wall on the interval's edge
 def test_tentative_refutations_leave_a_noiseless_users_prompts_as_they_were(theta0, star, eps, eta0, gamma, lower,
                                                                             log):
     # The same noiseless user with and without the rule: every tentative refutation is taken back
@@ -244,19 +246,26 @@ def test_tentative_refutations_leave_a_noiseless_users_prompts_as_they_were(thet
     spec = ParameterSpec("a", theta0, min(theta0, star) - lower if not log else 1e-3, math.inf)
 
     def run(tentative):
-        state, n, made = (theta0, eta0, 0, Memory()), 0, 0
+        state, n, walls = (theta0, eta0, 0, Memory()), 0, []
         rule = RobustRule(0.5, None, eta0, tentative)
         while n < 2000:
             s = 0 if abs(state[0] - star) <= eps else (-1 if state[0] > star else 1)
             if not s:
-                return n, made
+                return n, walls
             *state, what = robust_one(law, *state, s, gamma, rule, spec, False)
-            made += what == "tentative"
+            if what == "tentative":
+                walls.append(state[3].alt[0])  # θ on the wall it refuted
             n += 1
-        return n, made
+        return n, walls
 
-    (with_rule, _made), (without, none) = run(True), run(False)
-    assert with_rule == without and none == 0
+    (with_rule, walls), (without, none) = run(True), run(False)
+    assert none == []
+    if with_rule != without:
+        # Only rounding tells them apart: the step onto a wall lands within 1e-9 of it, and where
+        # the wall is as close to the edge of the person's interval, that step may land inside
+        # (one prompt fewer without the rule).
+        edge = [w for w in walls if abs(abs(w - star) - eps) <= 1e-9 * (abs(star) + abs(eta0) + 1)]
+        assert with_rule == without + 1 and edge, (with_rule, without, walls)
 
 
 def test_a_tentative_refutation_is_confirmed_by_going_on_and_taken_back_by_turning_back():
