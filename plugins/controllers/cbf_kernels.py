@@ -157,11 +157,7 @@ def can_stop(Z, obst, reach, tail, AB, Hr, nu, bound, work):
         last[k] = Z[L - 1, k]
     pos0, drift0 = Hr * nu, Hr * nu + 2 * Hr
     if _braking_is_free(last, tail, rest * nu, bound):
-        for j in range(rest):
-            px, py = _row(tail, pos0 + 2 * j, last), _row(tail, pos0 + 2 * j + 1, last)
-            if not _outside(px, py, obst):
-                return False
-        return True
+        return _tail_clear(tail, pos0, rest, last, obst)
     near = False
     for j in range(rest):
         dx, dy = _row(tail, drift0 + 2 * j, last), _row(tail, drift0 + 2 * j + 1, last)
@@ -177,11 +173,7 @@ def can_stop(Z, obst, reach, tail, AB, Hr, nu, bound, work):
     while done < rest:
         left = rest - done
         if _braking_is_free(state, tail, left * nu, bound):
-            for j in range(left):
-                px, py = _row(tail, pos0 + 2 * j, state), _row(tail, pos0 + 2 * j + 1, state)
-                if not _outside(px, py, obst):
-                    return False
-            return True
+            return _tail_clear(tail, pos0, left, state, obst)
         for k in range(nu):
             u[k] = min(max(_row(tail, k, state), -bound), bound)
         for r in range(nx):
@@ -205,6 +197,15 @@ def _row(M, r, v):
     for k in range(v.size):
         s += M[r, k] * v[k]
     return s
+
+
+@njit(cache=True)
+def _tail_clear(tail, pos0, count, state, obst):
+    """Whether the ``count`` braking positions of the tail from ``state`` all stay outside the obstacles."""
+    for j in range(count):
+        if not _outside(_row(tail, pos0 + 2 * j, state), _row(tail, pos0 + 2 * j + 1, state), obst):
+            return False
+    return True
 
 
 @njit(cache=True)
