@@ -17,7 +17,9 @@ no blind label covers is kept and counted as such. A prompt said twice (the same
 case and spacing) is kept once, in the split that is scored (held-out before dev before train), so
 no training prompt repeats a scored one; a prompt given two different labels is dropped.
 
-The splits are by writer and fixed: the held-out writers are never looked at while developing.
+The splits are by writer and fixed before a round's models are trained: the held-out writers are
+never looked at while developing, and are scored once, at the round's end. A new round brings new
+held-out writers; the old ones then train (``FORMER_HELDOUT``).
 """
 
 from __future__ import annotations
@@ -35,8 +37,11 @@ sys.path.insert(0, str(ROOT))
 from chatmpc_core.language.evaluation import NONE, marker_label, parse_marker  # noqa: E402
 
 EXPERIMENTS = ("navigation", "driving")
-HELDOUT = ("w01", "w03", "w06")
+HELDOUT = ("w21", "w22", "w23", "w24", "w25", "w26")
+"""The held-out writers of the second round (w21-w28 were written for it; w27, w28 train)."""
 DEV = ("w02", "w05", "w14")
+FORMER_HELDOUT = {1: ("w01", "w03", "w06")}
+"""Held-out writers of earlier rounds: scored once, at their round's end, and train since."""
 SPLIT_ORDER = ("heldout", "dev", "train")
 """Where a prompt said twice is kept: the first of these splits it occurs in."""
 HEADER = ("writer", "split", "label", "prompt")
@@ -95,7 +100,8 @@ def read_blind(path: Path) -> dict[int, str]:
 
 def build(raw_dir: Path, blind_dir: Path) -> tuple[dict[str, list[tuple[str, ...]]], dict]:
     corpora: dict[str, list[tuple[str, ...]]] = {}
-    stats: dict = {"splits": {"heldout": list(HELDOUT), "dev": list(DEV)}, "experiments": {}}
+    stats: dict = {"splits": {"heldout": list(HELDOUT), "dev": list(DEV)},
+                   "former_heldout": {str(k): list(v) for k, v in FORMER_HELDOUT.items()}, "experiments": {}}
     for experiment in EXPERIMENTS:
         files = sorted(raw_dir.glob(f"w*_{experiment}.tsv"))
         writers = [f.name.split("_")[0] for f in files]
