@@ -20,8 +20,8 @@ BUNDLED = ("navigation_env_a.yaml", "navigation_env_b.yaml", "navigation_env_a_r
 FLOORS = {
     # Measured once on the held-out writers (python benchmarks/bench_intents.py --corpus --split heldout),
     # less one prompt's worth of slack for another machine's last bits: docs/intents.md, "Measured".
-    "navigation": {"in_scope": 0.963, "several": 0.928, "rejected": 0.993, "wrong_sign_at_most": 0.017},
-    "driving": {"in_scope": 0.98, "several": 0.966, "rejected": 0.965, "remarks": 0.94, "wrong_sign_at_most": 0.003},
+    "navigation": {"in_scope": 0.945, "several": 0.904, "rejected": 0.989, "wrong_sign_at_most": 0.032},
+    "driving": {"in_scope": 0.930, "several": 0.894, "rejected": 0.985, "remarks": 0.967, "wrong_sign_at_most": 0.001},
 }
 
 

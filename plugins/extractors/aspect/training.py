@@ -30,7 +30,7 @@ Progress = Callable[[str, float], None]
 class Settings:
     """Chosen on the corpus's dev writers (docs/intents.md); every field is part of the cache key."""
 
-    tuned_layers: int = 3
+    tuned_layers: int = 4
     heads: int = 4
     hidden: int = 256
     epochs: int = 8
