@@ -37,10 +37,10 @@ sys.path.insert(0, str(ROOT))
 from chatmpc_core.language.evaluation import NONE, marker_label, parse_marker  # noqa: E402
 
 EXPERIMENTS = ("navigation", "driving")
-HELDOUT = ("w21", "w22", "w23", "w24", "w25", "w26")
-"""The held-out writers of the second round (w21-w28 were written for it; w27, w28 train)."""
+HELDOUT = ("w29", "w30", "w31", "w32", "w33", "w34")
+"""The held-out writers of the third round (w29-w36 were written for it; w35, w36 train)."""
 DEV = ("w02", "w05", "w14")
-FORMER_HELDOUT = {1: ("w01", "w03", "w06")}
+FORMER_HELDOUT = {1: ("w01", "w03", "w06"), 2: ("w21", "w22", "w23", "w24", "w25", "w26")}
 """Held-out writers of earlier rounds: scored once, at their round's end, and train since."""
 SPLIT_ORDER = ("heldout", "dev", "train")
 """Where a prompt said twice is kept: the first of these splits it occurs in."""
