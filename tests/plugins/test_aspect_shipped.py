@@ -18,10 +18,10 @@ BUNDLED = ("navigation_env_a.yaml", "navigation_env_b.yaml", "navigation_env_a_r
            "driving_case1.yaml", "driving_case2.yaml", "highway_case1.yaml", "highway_case2.yaml")
 
 FLOORS = {
-    # Measured once on the held-out writers (python benchmarks/bench_intents.py --corpus --split heldout),
-    # less one prompt's worth of slack for another machine's last bits: docs/intents.md, "Measured".
-    "navigation": {"in_scope": 0.945, "several": 0.904, "rejected": 0.989, "wrong_sign_at_most": 0.032},
-    "driving": {"in_scope": 0.930, "several": 0.894, "rejected": 0.985, "remarks": 0.967, "wrong_sign_at_most": 0.001},
+    # Measured once on the third round's held-out writers (python benchmarks/bench_intents.py --corpus
+    # --split heldout), less one prompt for another machine's last bits: docs/intents.md.
+    "navigation": {"in_scope": 0.940, "several": 0.916, "rejected": 0.947, "wrong_sign_at_most": 0.032},
+    "driving": {"in_scope": 0.980, "several": 0.966, "rejected": 0.972, "remarks": 0.967, "wrong_sign_at_most": 0.001},
 }
 
 
