@@ -42,15 +42,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--domain", choices=sorted(CONFIGS), action="append")
     args = parser.parse_args()
+    from bench_intents import allow_folder
     from chatmpc_plugins.extractors.aspect.store import SHIPPED, file_name
 
     from chatmpc_core.runtime.experiment import load_experiment
 
     print(f"{'domain':<11} {'rows':>6} {'train s':>8} {'cpu s':>8} {'load before/after':>18}  same as shipped")
     with tempfile.TemporaryDirectory() as tmp:
+        allow_folder(tmp)
         for domain in args.domain or sorted(CONFIGS, reverse=True):
             overrides = [f"extractor.cache_dir={tmp}"]
-            os.environ["CHATMPC_ALLOW_PATH"] = tmp
             before = os.getloadavg()[0]
             cpu = time.process_time()
             # Built first (trains here when no model is kept for these rows), then trained anew
