@@ -7,7 +7,7 @@ Each alternative is the experiment's config with ``--set`` overrides, scored on 
 ``configs/corpus/<domain>.tsv`` by ``chatmpc_core.runtime.scoring.evaluate`` (as
 ``chatmpc eval-intents CONFIG configs/corpus/<domain>.tsv --split SPLIT``). Columns: in scope (exact
 marker), one component, several (two-part, two places), out of scope rejected, driving remarks about
-what is behind, passed, beside, gone or clear (none prompts matching ``REMARKS``) rejected, any
+what is behind, passed, beside, gone or clear (``REMARK_KINDS``) rejected, any
 wrong sign, asked back, p50 wall and thread ms per prompt, build seconds.
 """
 
@@ -18,10 +18,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 CORPUS = ROOT / "configs" / "corpus"
-REMARKS = re.compile(
-    r"\b(behind|passed|past|passing|clear|cleared|nothing|rear|back there|gone|went away|ran off|beside|"
-    r"next to|alongside|o'?clock)\b", re.IGNORECASE)
-"""Driving remarks that must never create an obstacle; only to pick them out for this figure."""
+REMARK_KINDS = ("behind", "beside", "clear", "gone")
+"""The driving remarks that must never create an obstacle: of what is behind or passed, beside the
+car, a clear road, an obstacle gone (the kinds two blind labellers agreed on, ``driving_remarks.tsv``)."""
 
 
 def alternatives(domain: str, table: Path, split: str) -> dict[str, list[str]]:
@@ -49,7 +48,12 @@ def alternatives(domain: str, table: Path, split: str) -> dict[str, list[str]]:
 def _remarks_rejected(result: dict, dataset: Path, split: str) -> float | None:
     from chatmpc_core.language.evaluation import read_dataset
 
-    remarks = {s.prompt for s in read_dataset(dataset, split=split) if s.intent == "none" and REMARKS.search(s.prompt)}
+    kinds = dataset.with_name(f"{dataset.stem}_remarks.tsv")
+    if not kinds.exists():
+        return None
+    said = {p for _, _, kind, p in (line.split("\t", 3) for line in kinds.read_text(encoding="utf-8").splitlines()[1:])
+            if kind in REMARK_KINDS}
+    remarks = {s.prompt for s in read_dataset(dataset, split=split) if s.intent == "none" and s.prompt in said}
     if not remarks:
         return None
     moved = {e["prompt"] for e in result["errors"] if e["expected"] == "none" and e["got"] != "question"}

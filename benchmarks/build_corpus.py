@@ -17,6 +17,12 @@ no blind label covers is kept and counted as such. A prompt said twice (the same
 case and spacing) is kept once, in the split that is scored (held-out before dev before train), so
 no training prompt repeats a scored one; a prompt given two different labels is dropped.
 
+The driving prompts labelled ``none`` were sorted once more, by two more blind labellers each
+(``tests/data/corpus/remarks/A`` and ``B``, ``line<TAB>kind`` per raw line): what is behind or
+passed, beside, a clear road, an obstacle gone, far off the road, or other. Where the two agree, the
+kind is written to ``configs/corpus/driving_remarks.tsv`` (``writer``, ``split``, ``kind``,
+``prompt``), else ``?``: the remarks that must never create an obstacle are picked out by it.
+
 The splits are by writer and fixed before a round's models are trained: the held-out writers are
 never looked at while developing, and are scored once, at the round's end. A new round brings new
 held-out writers; the old ones then train (``FORMER_HELDOUT``).
@@ -48,6 +54,9 @@ FORMER_HELDOUT = {1: ("w01", "w03", "w06"), 2: ("w21", "w22", "w23", "w24", "w25
 SPLIT_ORDER = ("heldout", "dev", "train")
 """Where a prompt said twice is kept: the first of these splits it occurs in."""
 HEADER = ("writer", "split", "label", "prompt")
+REMARKS_HEADER = ("writer", "split", "kind", "prompt")
+KINDS = ("behind", "beside", "clear", "gone", "far", "other")
+"""What a driving prompt that warns of nothing speaks of (``remarks_of``)."""
 
 
 def split_of(writer: str) -> str:
@@ -175,20 +184,69 @@ def build(raw_dir: Path, blind_dir: Path) -> tuple[dict[str, list[tuple[str, ...
     return corpora, stats
 
 
-def render(rows: list[tuple[str, ...]]) -> str:
-    return "\n".join("\t".join(r) for r in [HEADER, *rows]) + "\n"
+def read_kinds(path: Path) -> dict[int, str]:
+    """Raw-file line → the kind a remarks labeller gave it (anything not in ``KINDS``: ``?``)."""
+    out: dict[int, str] = {}
+    if not path.exists():
+        return out
+    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        if not line.strip():
+            continue
+        where, tab, kind = line.partition("\t")
+        if not tab or not where.strip().isdigit():
+            raise SystemExit(f"{path}:{number}: expected 'line<TAB>kind'")
+        kind = kind.strip().lower()
+        out[int(where)] = kind if kind in KINDS else "?"
+    return out
+
+
+def remarks_of(raw_dir: Path, remarks_dir: Path, rows: list[tuple[str, ...]]) -> tuple[list[tuple[str, ...]], dict]:
+    """The kind of every kept driving ``none`` prompt both remarks labellers sorted (``?`` where
+    they differ), and how often they agreed."""
+    kind_of: dict[str, str] = {}
+    counts = Counter()
+    for path in sorted(raw_dir.glob("w*_driving.tsv")):
+        name = path.name.removesuffix(".tsv") + "_none.tsv"
+        first, second = read_kinds(remarks_dir / "A" / name), read_kinds(remarks_dir / "B" / name)
+        for number, label, prompt in read_raw(path):
+            if label != NONE or number not in first or number not in second:
+                continue
+            agreed = first[number] == second[number] and first[number] != "?"
+            counts["labelled"] += 1
+            counts["agreed"] += agreed
+            kind_of[_key(prompt)] = first[number] if agreed else "?"
+    out = [(w, split, kind_of[_key(p)], p) for w, split, label, p in rows if label == NONE and _key(p) in kind_of]
+    per_split = {split: dict(sorted(Counter(r[2] for r in out if r[1] == split).items()))
+                 for split in ("train", "dev", "heldout")}
+    stats = {"labelled": counts["labelled"], "agreed": counts["agreed"],
+             "agreement_rate": round(counts["agreed"] / counts["labelled"], 4) if counts["labelled"] else None,
+             "kinds": per_split}
+    return out, stats
+
+
+def render(rows: list[tuple[str, ...]], header: tuple[str, ...] = HEADER) -> str:
+    return "\n".join("\t".join(r) for r in [header, *rows]) + "\n"
+
+
+def files(raw_dir: Path, blind_dir: Path, remarks_dir: Path) -> dict[str, str]:
+    """What the builder writes: file name → text."""
+    corpora, stats = build(raw_dir, blind_dir)
+    out = {f"{e}.tsv": render(rows) for e, rows in corpora.items()}
+    remarks, stats["driving_remarks"] = remarks_of(raw_dir, remarks_dir, corpora["driving"])
+    out["driving_remarks.tsv"] = render(remarks, REMARKS_HEADER)
+    out["stats.json"] = json.dumps(stats, indent=2) + "\n"
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--raw", type=Path, default=ROOT / "tests" / "data" / "corpus" / "raw")
     parser.add_argument("--blind", type=Path, default=ROOT / "tests" / "data" / "corpus" / "blind")
+    parser.add_argument("--remarks", type=Path, default=ROOT / "tests" / "data" / "corpus" / "remarks")
     parser.add_argument("--out", type=Path, default=ROOT / "configs" / "corpus")
     parser.add_argument("--check", action="store_true", help="only compare with what --out holds")
     args = parser.parse_args()
-    corpora, stats = build(args.raw, args.blind)
-    outputs = {f"{e}.tsv": render(rows) for e, rows in corpora.items()}
-    outputs["stats.json"] = json.dumps(stats, indent=2) + "\n"
+    outputs = files(args.raw, args.blind, args.remarks)
     if args.check:
         stale = [n for n, text in outputs.items()
                  if not (args.out / n).exists() or (args.out / n).read_text(encoding="utf-8") != text]
@@ -199,6 +257,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     for name, text in outputs.items():
         (args.out / name).write_text(text, encoding="utf-8")
+    stats = json.loads(outputs["stats.json"])
     for experiment, s in stats["experiments"].items():
         b = s["blind"]
         agreement = "no blind labels yet" if b["agreement_rate"] is None else \
@@ -207,6 +266,8 @@ def main() -> None:
               f"({agreement}; {b['without_blind_label_kept']} kept without a blind label; "
               f"{s['dropped_duplicates']} duplicates, {s['dropped_two_labels']} with two labels dropped); "
               + ", ".join(f"{k} {v['prompts']}" for k, v in s["splits"].items()))
+    r = stats["driving_remarks"]
+    print(f"driving remarks: {r['agreed']} of {r['labelled']} sorted alike by both labellers")
 
 
 if __name__ == "__main__":

@@ -54,17 +54,34 @@ def test_blind_disagreements_are_dropped_duplicates_kept_once_in_the_scored_spli
     assert text.splitlines()[0] == "writer\tsplit\tlabel\tprompt"
 
 
+def test_remarks_keep_the_kind_both_labellers_gave_and_question_the_rest(tmp_path):
+    raw, remarks = tmp_path / "raw", tmp_path / "remarks"
+    write(raw / "w37_driving.tsv", "none\tA truck behind us.\nfront=+1\tCar ahead.\nnone\tRoad's open.\n"
+                                   "none\tNice song.\nnone\tCows in a field.\n")
+    write(remarks / "A" / "w37_driving_none.tsv", "1\tbehind\n3\tclear\n4\tother\n5\tfar\n")
+    write(remarks / "B" / "w37_driving_none.tsv", "1\tBehind\n3\tgone\n4\tother\n5\tfield\n")
+    rows = [("w37", "heldout", "none", "A truck behind us."), ("w37", "heldout", "front=+1", "Car ahead."),
+            ("w37", "heldout", "none", "Road's open."), ("w37", "heldout", "none", "Nice song."),
+            ("w37", "heldout", "none", "Cows in a field.")]
+    out, stats = build_corpus.remarks_of(raw, remarks, rows)
+    assert out == [("w37", "heldout", "behind", "A truck behind us."), ("w37", "heldout", "?", "Road's open."),
+                   ("w37", "heldout", "other", "Nice song."), ("w37", "heldout", "?", "Cows in a field.")]
+    assert stats["labelled"] == 4 and stats["agreed"] == 2
+    assert stats["kinds"]["heldout"] == {"?": 2, "behind": 1, "other": 1}
+
+
 def _digest(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
 def test_the_committed_corpus_is_what_the_builder_writes():
     # Compared by digest: a failure must not print prompts of the held-out writers.
-    corpora, stats = build_corpus.build(ROOT / "tests" / "data" / "corpus" / "raw", ROOT / "tests" / "data" / "corpus" / "blind")
-    for name, rows in corpora.items():
-        committed = _digest((CORPUS / f"{name}.tsv").read_text(encoding="utf-8"))
-        assert committed == _digest(build_corpus.render(rows)), f"{name}.tsv is stale: run python benchmarks/build_corpus.py"
-    assert _digest((CORPUS / "stats.json").read_text(encoding="utf-8")) == _digest(json.dumps(stats, indent=2) + "\n")
+    data = ROOT / "tests" / "data" / "corpus"
+    written = build_corpus.files(data / "raw", data / "blind", data / "remarks")
+    assert set(written) == {"navigation.tsv", "driving.tsv", "driving_remarks.tsv", "stats.json"}
+    for name, text in written.items():
+        committed = _digest((CORPUS / name).read_text(encoding="utf-8"))
+        assert committed == _digest(text), f"{name} is stale: run python benchmarks/build_corpus.py"
 
 
 def test_the_corpus_is_large_wide_and_split_by_writer():
