@@ -46,7 +46,7 @@ EXPERIMENTS = ("navigation", "driving")
 HELDOUT = ("w37", "w38", "w39", "w41", "w42", "w43")
 """The held-out writers of the fourth round (w37-w44 were written for it; w40, w44 train: eight of
 w40's lines were read while checking its file's format, so it was moved to train before any
-model was scored)."""
+model was scored; w45-w60, written after the split was fixed, train)."""
 DEV = ("w02", "w05", "w14")
 FORMER_HELDOUT = {1: ("w01", "w03", "w06"), 2: ("w21", "w22", "w23", "w24", "w25", "w26"),
                   3: ("w29", "w30", "w31", "w32", "w33", "w34")}
