@@ -184,6 +184,33 @@ def test_joined_prompts_speak_of_two_aspects_with_both_labels():
     assert not [r for r in out if "cat" in r.text.lower() and r.text.lower().count("cat") > 1]
 
 
+def test_misspelled_copies_keep_labels_and_slip_one_letter_a_word():
+    rows = [data.Row("Keep away from the cat.", (-1, 0)), data.Row("Go near the dog.", (0, 1)),
+            data.Row("Nice weather.", (0, 0)), data.Row("ok", (0, 0))]
+    out = data.misspelled(rows, 1.0, seed=4)
+    assert out == data.misspelled(rows, 1.0, seed=4) and out != data.misspelled(rows, 1.0, seed=5)
+    by_label = {r.signs: r for r in rows}
+    assert len(out) == 3  # "ok" has no word of three letters
+    for r in out:
+        original = next(x for x in rows if x.signs == r.signs and x.text.split()[0][0] == r.text[0])
+        assert r.text != original.text and r.signs == by_label[r.signs].signs
+        a, b = original.text.split(), r.text.split()
+        assert len(a) == len(b) and sum(x != y for x, y in zip(a, b)) >= 1
+        for x, y in zip(a, b):  # one slip a word: a letter dropped, doubled, swapped or struck next door
+            assert x[0] == y[0] and abs(len(x) - len(y)) <= 1
+    assert data.misspelled(rows, 0.0, seed=4) == []
+    assert set(data.NEIGHBOURS["g"]) == set("fhtybv") and "q" not in data.NEIGHBOURS["m"]
+
+
+def test_a_step_budget_cuts_the_last_epoch_short():
+    from chatmpc_plugins.extractors.aspect.training import Settings
+
+    assert Settings(epochs=8, batch=32).total_steps(6400) == 1600
+    assert Settings(epochs=8, batch=32, max_steps=1000).total_steps(6400) == 1000
+    assert Settings(epochs=8, batch=32, max_steps=5000).total_steps(6400) == 1600
+    assert Settings(epochs=1, batch=32, min_steps=300).total_steps(320) == 300
+
+
 # --- answers: markers, questions, not understood --------------------------------------------------
 
 

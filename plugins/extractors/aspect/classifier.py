@@ -41,7 +41,8 @@ def training_rows(intents: Sequence[IntentSpec], aspects: Sequence[data.Aspect],
     for path in labelled:
         rows += data.read_labelled(path, intents, aspects, "training_data", splits)
     rows = data.unique(rows)
-    return rows + data.joined(rows, min(settings.joined, len(rows) // 2), settings.seed)
+    rows = rows + data.joined(rows, min(settings.joined, len(rows) // 2), settings.seed)
+    return rows + data.misspelled(rows, settings.typos, settings.seed) if settings.typos else rows
 
 
 class AspectClassifier:

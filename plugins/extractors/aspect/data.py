@@ -7,7 +7,9 @@ named in the extractor's ``training_data`` (``label<TAB>prompt``, or a corpus fi
 and split columns, of which the splits named in ``training_splits`` are read, ``train`` by
 default), and prompts joined from two of
 those that speak of different aspects ("<one>, but <other>"), so that the model learns to tell
-the parts of a prompt apart rather than give every aspect the direction of the whole.
+the parts of a prompt apart rather than give every aspect the direction of the whole; with
+``Settings.typos``, some rows again with typing slips in their words (``misspelled``), since
+people type fast, spell by ear and dictate.
 """
 
 from __future__ import annotations
@@ -25,6 +27,26 @@ from chatmpc_core.language.intents import IntentSpec
 TRAIN_SPLIT = "train"
 JOINERS = (". ", ", but ", " and ", "; ", ", while ", " but ", ", ", "! ", " - ", ", whereas ")
 """How two prompts are joined into one: the connectives people use between two requests."""
+
+
+KEYBOARD_ROWS = ("qwertyuiop", "asdfghjkl", "zxcvbnm")
+"""A QWERTY keyboard's letter rows: a slip of the finger lands on a neighbouring key."""
+
+
+def _neighbours() -> dict[str, str]:
+    near: dict[str, str] = {}
+    for r, row in enumerate(KEYBOARD_ROWS):
+        for c, key in enumerate(row):
+            # Each row sits half a key right of the one above: up are keys c and c + 1, down c - 1 and c.
+            around = [row[c + d] for d in (-1, 1) if 0 <= c + d < len(row)]
+            for other, ks in ((r - 1, (c, c + 1)), (r + 1, (c - 1, c))):
+                if 0 <= other < len(KEYBOARD_ROWS):
+                    around += [KEYBOARD_ROWS[other][k] for k in ks if 0 <= k < len(KEYBOARD_ROWS[other])]
+            near[key] = "".join(around)
+    return near
+
+
+NEIGHBOURS = _neighbours()
 
 
 @dataclass(frozen=True)
@@ -134,6 +156,48 @@ def joined(rows: Sequence[Row], count: int, seed: int) -> list[Row]:
             continue
         seen.add(text)
         out.append(Row(text, tuple(x or y for x, y in zip(a.signs, b.signs))))
+    return out
+
+
+def _slip(word: str, rng: random.Random) -> str:
+    """``word`` with one slip: a letter dropped, doubled, swapped with the next, or struck as a
+    neighbouring key; the first letter is kept (people rarely miss it)."""
+    i = rng.randrange(1, len(word))
+    kind = rng.randrange(4)
+    if kind == 0 and len(word) >= 4:
+        return word[:i] + word[i + 1:]
+    if kind == 1:
+        return word[:i] + word[i] + word[i:]
+    if kind == 2 and i < len(word) - 1:
+        return word[:i] + word[i + 1] + word[i] + word[i + 2:]
+    lower = word[i].lower()
+    if lower in NEIGHBOURS:
+        key = rng.choice(NEIGHBOURS[lower])
+        return word[:i] + (key.upper() if word[i].isupper() else key) + word[i + 1:]
+    return word
+
+
+def misspelled(rows: Sequence[Row], share: float, seed: int, per_word: float = 0.2) -> list[Row]:
+    """Copies of about ``share`` of ``rows`` (at most all) with slips in their words: each word of
+    three letters or more slips with probability ``per_word``, at least one per prompt; labels as
+    they were. Copies that come out as a prompt already there are left out."""
+    rng = random.Random(seed)
+    seen = {r.text for r in rows}
+    out = []
+    for r in rows:
+        if rng.random() >= share:
+            continue
+        parts = re.split(r"([A-Za-z]{3,})", r.text)
+        places = list(range(1, len(parts), 2))
+        if not places:
+            continue
+        chosen = [k for k in places if rng.random() < per_word] or [rng.choice(places)]
+        for k in chosen:
+            parts[k] = _slip(parts[k], rng)
+        text = "".join(parts)
+        if text not in seen:
+            seen.add(text)
+            out.append(Row(text, r.signs))
     return out
 
 

@@ -36,6 +36,10 @@ class Settings:
     epochs: int = 8
     min_steps: int = 300
     """Small training sets get more epochs, so that the head takes at least this many steps."""
+    max_steps: int = 1600
+    """Large training sets stop after this many steps, the last epoch cut short (0: no limit), so
+    that training stays within 10 minutes on two cores as the corpus grows (about 0.2-0.3 s a
+    step there)."""
     batch: int = 32
     learning_rate: float = 2e-3
     layer_learning_rate: float = 2e-4
@@ -47,6 +51,8 @@ class Settings:
     many dimensions (0: the model reads the prompt alone)."""
     joined: int = 1000
     """Prompts joined from two rows (at most half the rows' number)."""
+    typos: float = 0.0
+    """The share of rows learned again with typing slips in their words (``data.misspelled``)."""
     seed: int = 0
     threads: int = 2
     """Torch threads while training (part of the key: another number sums in another order)."""
@@ -56,6 +62,10 @@ class Settings:
 
     def epochs_for(self, rows: int) -> int:
         return max(self.epochs, math.ceil(self.min_steps / self.steps_per_epoch(rows)))
+
+    def total_steps(self, rows: int) -> int:
+        steps = self.epochs_for(rows) * self.steps_per_epoch(rows)
+        return min(steps, self.max_steps) if self.max_steps else steps
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -186,8 +196,8 @@ def _fit(torch, layers, head, states: dict[str, np.ndarray], rows: Sequence[Row]
         [{"params": params_layers, "lr": settings.layer_learning_rate},
          {"params": list(head.parameters()), "lr": settings.learning_rate}],
         weight_decay=settings.weight_decay)
-    epochs = settings.epochs_for(len(rows))
-    total = epochs * settings.steps_per_epoch(len(rows))
+    total = settings.total_steps(len(rows))
+    epochs = math.ceil(total / settings.steps_per_epoch(len(rows)))
     schedule = torch.optim.lr_scheduler.OneCycleLR(
         optimiser, max_lr=[settings.layer_learning_rate, settings.learning_rate], total_steps=total, pct_start=0.1)
     layers.train()
@@ -200,6 +210,8 @@ def _fit(torch, layers, head, states: dict[str, np.ndarray], rows: Sequence[Row]
         batches = [order[i: i + settings.batch] for i in range(0, len(order), settings.batch)]
         loss_sum, seen = 0.0, 0
         for n in rng.permutation(len(batches)):
+            if step == total:
+                break
             chosen = [rows[i] for i in batches[n]]
             x, mask = _padded(torch, [states[r.text] for r in chosen])
             y = torch.tensor([[s + 1 for s in r.signs] for r in chosen])
