@@ -43,13 +43,11 @@ sys.path.insert(0, str(ROOT))
 from chatmpc_core.language.evaluation import NONE, marker_label, parse_marker  # noqa: E402
 
 EXPERIMENTS = ("navigation", "driving")
-HELDOUT = ("w37", "w38", "w39", "w41", "w42", "w43")
-"""The held-out writers of the fourth round (w37-w44 were written for it; w40, w44 train: eight of
-w40's lines were read while checking its file's format, so it was moved to train before any
-model was scored; w45-w60, written after the split was fixed, train)."""
+HELDOUT = ("w61", "w62", "w63", "w64", "w65", "w66")
+"""The held-out writers of the fifth round (w61-w68 were written for it; w67, w68 train)."""
 DEV = ("w02", "w05", "w14")
 FORMER_HELDOUT = {1: ("w01", "w03", "w06"), 2: ("w21", "w22", "w23", "w24", "w25", "w26"),
-                  3: ("w29", "w30", "w31", "w32", "w33", "w34")}
+                  3: ("w29", "w30", "w31", "w32", "w33", "w34"), 4: ("w37", "w38", "w39", "w41", "w42", "w43")}
 """Held-out writers of earlier rounds: scored once, at their round's end, and train since."""
 SPLIT_ORDER = ("heldout", "dev", "train")
 """Where a prompt said twice is kept: the first of these splits it occurs in."""

@@ -186,20 +186,18 @@ def test_joined_prompts_speak_of_two_aspects_with_both_labels():
 
 def test_misspelled_copies_keep_labels_and_slip_one_letter_a_word():
     rows = [data.Row("Keep away from the cat.", (-1, 0)), data.Row("Go near the dog.", (0, 1)),
-            data.Row("Nice weather.", (0, 0)), data.Row("ok", (0, 0))]
+            data.Row("Nice weather.", (0, 0)), data.Row("ok", (1, 1))]
     out = data.misspelled(rows, 1.0, seed=4)
     assert out == data.misspelled(rows, 1.0, seed=4) and out != data.misspelled(rows, 1.0, seed=5)
-    by_label = {r.signs: r for r in rows}
-    assert len(out) == 3  # "ok" has no word of three letters
+    original = {r.signs: r.text for r in rows}
+    assert [r.signs for r in out] == [(-1, 0), (0, 1), (0, 0)]  # "ok" has no word of three letters
     for r in out:
-        original = next(x for x in rows if x.signs == r.signs and x.text.split()[0][0] == r.text[0])
-        assert r.text != original.text and r.signs == by_label[r.signs].signs
-        a, b = original.text.split(), r.text.split()
+        a, b = original[r.signs].split(), r.text.split()
         assert len(a) == len(b) and sum(x != y for x, y in zip(a, b)) >= 1
         for x, y in zip(a, b):  # one slip a word: a letter dropped, doubled, swapped or struck next door
             assert x[0] == y[0] and abs(len(x) - len(y)) <= 1
     assert data.misspelled(rows, 0.0, seed=4) == []
-    assert set(data.NEIGHBOURS["g"]) == set("fhtybv") and "q" not in data.NEIGHBOURS["m"]
+    assert set(data.NEIGHBOURS["g"]) == set("fhtyvb") and set(data.NEIGHBOURS["q"]) == set("wa")
 
 
 def test_a_step_budget_cuts_the_last_epoch_short():
