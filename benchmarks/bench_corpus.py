@@ -13,7 +13,6 @@ wrong sign, asked back, p50 wall and thread ms per prompt, build seconds.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
