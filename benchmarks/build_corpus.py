@@ -90,21 +90,28 @@ def read_raw(path: Path) -> list[tuple[int, str, str]]:
     return rows
 
 
-def read_blind(path: Path) -> dict[int, str]:
-    """Raw-file line → the blind label (normalised); an unreadable label counts as a disagreement."""
-    out: dict[int, str] = {}
+def _numbered(path: Path, what: str):
+    """(raw-file line, value) of each ``line<TAB>value`` line of a second labeller's file (none
+    when it does not exist); comments and blank lines skipped."""
     if not path.exists():
-        return out
+        return
     for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
-        where, tab, label = line.partition("\t")
+        where, tab, value = line.partition("\t")
         if not tab or not where.strip().isdigit():
-            raise SystemExit(f"{path}:{number}: expected 'line<TAB>label'")
+            raise SystemExit(f"{path}:{number}: expected 'line<TAB>{what}'")
+        yield int(where), value.strip()
+
+
+def read_blind(path: Path) -> dict[int, str]:
+    """Raw-file line → the blind label (normalised); an unreadable label counts as a disagreement."""
+    out: dict[int, str] = {}
+    for where, label in _numbered(path, "label"):
         try:
-            out[int(where)] = normalise(label)
+            out[where] = normalise(label)
         except ValueError:
-            out[int(where)] = "?" + label.strip()
+            out[where] = "?" + label
     return out
 
 
@@ -184,18 +191,7 @@ def build(raw_dir: Path, blind_dir: Path) -> tuple[dict[str, list[tuple[str, ...
 
 def read_kinds(path: Path) -> dict[int, str]:
     """Raw-file line → the kind a remarks labeller gave it (anything not in ``KINDS``: ``?``)."""
-    out: dict[int, str] = {}
-    if not path.exists():
-        return out
-    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
-        if not line.strip():
-            continue
-        where, tab, kind = line.partition("\t")
-        if not tab or not where.strip().isdigit():
-            raise SystemExit(f"{path}:{number}: expected 'line<TAB>kind'")
-        kind = kind.strip().lower()
-        out[int(where)] = kind if kind in KINDS else "?"
-    return out
+    return {where: kind.lower() if kind.lower() in KINDS else "?" for where, kind in _numbered(path, "kind")}
 
 
 def remarks_of(raw_dir: Path, remarks_dir: Path, rows: list[tuple[str, ...]]) -> tuple[list[tuple[str, ...]], dict]:
