@@ -72,13 +72,23 @@ def browser(tmp_path):
 
 
 def wait(driver, js, timeout=20.0, what=""):
+    """Poll ``js`` until it is truthy. A script error (the page's script not run yet, a page
+    still loading) counts as "not yet"; on timeout the message says what the browser shows."""
+    from selenium.common.exceptions import JavascriptException
+
     deadline = time.monotonic() + timeout
+    error = ""
     while time.monotonic() < deadline:
-        value = driver.execute_script("return " + js)
+        try:
+            value = driver.execute_script("return " + js)
+        except JavascriptException as exc:
+            value, error = None, exc.msg
         if value:
             return value
         time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what or js}")
+    shown = driver.execute_script("return [location.href, document.readyState, document.title]")
+    raise AssertionError(f"timed out waiting for {what or js}; the page: {shown}"
+                         + (f"; last script error: {error}" if error else ""))
 
 
 def say(driver, text):
@@ -115,7 +125,7 @@ def test_navigation_env_a_in_chromium(browser, tmp_path, monkeypatch):
                                    out=Path("runs") / "navigation_env_a")
     try:
         browser.get(served.url)
-        wait(browser, "window.chatmpc.scene && window.chatmpc.ws.readyState === 1", what="the page to connect")
+        wait(browser, "window.chatmpc?.scene && window.chatmpc.ws?.readyState === 1", what="the page to connect")
         assert browser.find_element(By.ID, "mic").is_displayed()  # the stand-in recognition is there
         chips = browser.find_elements(By.CSS_SELECTOR, "#chips .chip")
         assert len(chips) >= 4 and "vase" in " ".join(c.text for c in chips)
@@ -181,7 +191,7 @@ def test_driving_case1_report_during_the_drive(browser, tmp_path, monkeypatch):
                                    out=Path("runs") / "driving_case1")
     try:
         browser.get(served.url)
-        wait(browser, "window.chatmpc.scene && window.chatmpc.ws.readyState === 1", what="the page to connect")
+        wait(browser, "window.chatmpc?.scene && window.chatmpc.ws?.readyState === 1", what="the page to connect")
         scene = browser.execute_script("return window.chatmpc.scene")
         assert scene["invert_y"] and scene["dt"] == 0.04
         unseen = next(o for o in scene["obstacles"] if not o["recognized"])

@@ -24,7 +24,7 @@ def test_highway_frames_in_chromium(browser, tmp_path, monkeypatch):  # noqa: F8
                                    out=Path("runs") / "highway_case1")
     try:
         browser.get(served.url)
-        wait(browser, "window.chatmpc.scene && window.chatmpc.ws.readyState === 1", 60, "the page to connect")
+        wait(browser, "window.chatmpc?.scene && window.chatmpc.ws?.readyState === 1", 60, "the page to connect")
         scene = browser.execute_script("return window.chatmpc.scene")
         assert scene["plant"] == "gymnasium" and scene["car"] and scene["invert_y"]
         assert browser.execute_script("return document.getElementById('sim-panel').hidden")  # no frame yet
