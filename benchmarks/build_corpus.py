@@ -43,13 +43,12 @@ sys.path.insert(0, str(ROOT))
 from chatmpc_core.language.evaluation import NONE, marker_label, parse_marker  # noqa: E402
 
 EXPERIMENTS = ("navigation", "driving")
-HELDOUT = ("w77", "w78", "w79", "w80", "w81", "w82")
-"""The held-out writers of the sixth round (w69-w84 were written for it; w69-w76 repeat voices of
-earlier rounds and only train, as do w83, w84)."""
+HELDOUT = ("w85", "w86", "w87", "w88", "w89", "w90", "w91", "w92")
+"""The held-out writers of the seventh round (w85-w100 were written for it; w93-w100 train)."""
 DEV = ("w02", "w05", "w14")
 FORMER_HELDOUT = {1: ("w01", "w03", "w06"), 2: ("w21", "w22", "w23", "w24", "w25", "w26"),
                   3: ("w29", "w30", "w31", "w32", "w33", "w34"), 4: ("w37", "w38", "w39", "w41", "w42", "w43"),
-                  5: ("w61", "w62", "w63", "w64", "w65", "w66")}
+                  5: ("w61", "w62", "w63", "w64", "w65", "w66"), 6: ("w77", "w78", "w79", "w80", "w81", "w82")}
 """Held-out writers of earlier rounds: scored once, at their round's end, and train since."""
 SPLIT_ORDER = ("heldout", "dev", "train")
 """Where a prompt said twice is kept: the first of these splits it occurs in."""

@@ -32,16 +32,16 @@ def test_blind_disagreements_are_dropped_duplicates_kept_once_in_the_scored_spli
     raw, blind = tmp_path / "raw", tmp_path / "blind"
     write(raw / "w04_navigation.tsv", "vase=-1\tMind the vase.\ntoy=1\tGo near the toy.\nnone\tHello!\n"
                                       "toy=-1\tCareful, toy.\n")
-    write(raw / "w77_navigation.tsv", "none\thello!\nvase=1,toy=-1\tVase fine, toy not.\n")
+    write(raw / "w85_navigation.tsv", "none\thello!\nvase=1,toy=-1\tVase fine, toy not.\n")
     write(raw / "w02_navigation.tsv", "toy=-1\tCareful, toy.\nvase=+1\tMind the vase.\n")
     write(blind / "w04_navigation.tsv", "1\tvase=-1\n2\ttoy=-1\n3\tnone\n")  # line 2 disagrees; 4 unlabelled
     write(raw / "w04_driving.tsv", "front=+1\tCar ahead.\n")
     corpora, stats = build_corpus.build(raw, blind)
     rows = corpora["navigation"]
     assert ("w04", "train", "toy=+1", "Go near the toy.") not in rows
-    # "Hello!" is in the held-out split (w77) too: kept there only.
-    assert [r for r in rows if r[3].lower() == "hello!"] == [("w77", "heldout", "none", "hello!")]
-    assert ("w77", "heldout", "toy=-1,vase=+1", "Vase fine, toy not.") in rows
+    # "Hello!" is in the held-out split (w85) too: kept there only.
+    assert [r for r in rows if r[3].lower() == "hello!"] == [("w85", "heldout", "none", "hello!")]
+    assert ("w85", "heldout", "toy=-1,vase=+1", "Vase fine, toy not.") in rows
     # One prompt with two labels (w04 vase=-1, w02 vase=+1) is dropped everywhere.
     assert not [r for r in rows if r[3] == "Mind the vase."]
     assert [r for r in rows if r[3] == "Careful, toy."] == [("w02", "dev", "toy=-1", "Careful, toy.")]
@@ -91,11 +91,11 @@ def test_the_corpus_is_large_wide_and_split_by_writer():
         assert len(s["writers"]) >= 19 and s["kept"] >= 3000 and s["out_of_scope_share"] >= 0.25
         writers = [set(s["splits"][sp]["writers"]) for sp in ("train", "dev", "heldout")]
         assert not (writers[0] & writers[1] or writers[0] & writers[2] or writers[1] & writers[2])
-        assert writers[2] == {"w77", "w78", "w79", "w80", "w81", "w82"} and writers[1] == {"w02", "w05", "w14"}
+        assert writers[2] == {"w85", "w86", "w87", "w88", "w89", "w90", "w91", "w92"} and writers[1] == {"w02", "w05", "w14"}
         # Earlier rounds' held-out writers were scored once, at their round's end; they train since.
         assert {"w01", "w03", "w06", "w21", "w22", "w23", "w24", "w25", "w26", "w29", "w30", "w31", "w32",
                 "w33", "w34", "w37", "w38", "w39", "w41", "w42", "w43", "w61", "w62", "w63", "w64", "w65",
-                "w66"} <= writers[0]
+                "w66", "w77", "w78", "w79", "w80", "w81", "w82"} <= writers[0]
 
 
 def test_a_corpus_file_is_read_one_split_at_a_time(tmp_path):
