@@ -18,10 +18,10 @@ BUNDLED = ("navigation_env_a.yaml", "navigation_env_b.yaml", "navigation_env_a_r
            "driving_case1.yaml", "driving_case2.yaml", "highway_case1.yaml", "highway_case2.yaml")
 
 FLOORS = {
-    # Measured once on the sixth round's held-out writers (python benchmarks/bench_intents.py --corpus
+    # Measured once on the seventh round's held-out writers (python benchmarks/bench_intents.py --corpus
     # --split heldout), less one prompt for another machine's last bits: docs/intents.md.
-    "navigation": {"in_scope": 0.980, "several": 0.969, "rejected": 0.982, "wrong_sign_at_most": 0.013},
-    "driving": {"in_scope": 0.991, "several": 0.988, "rejected": 0.989, "remarks": 0.979, "wrong_sign_at_most": 0.001},
+    "navigation": {"in_scope": 0.979, "several": 0.972, "rejected": 0.992, "wrong_sign_at_most": 0.009},
+    "driving": {"in_scope": 0.990, "several": 0.979, "rejected": 0.997, "remarks": 0.994, "wrong_sign_at_most": 0.001},
 }
 
 
