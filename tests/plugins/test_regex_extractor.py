@@ -71,7 +71,7 @@ def test_the_papers_prompts_mean_one_intent_as_before(navigation, driving):
 
 def _seconds(extractor, prompt):
     best = float("inf")
-    for _ in range(3):
+    for _ in range(5):
         start = time.perf_counter()
         extractor.extract(prompt)
         best = min(best, time.perf_counter() - start)
@@ -88,10 +88,12 @@ def test_a_50_kb_prompt_is_read_quickly(navigation):
 def test_time_grows_linearly_with_the_prompt(navigation):
     # Pattern-heavy text without sentence ends: the worst case for the nested [^.]* patterns.
     unit = "you don't need to be so careful or worried or cautious, but never mind the "
-    short = (unit * 200)[:8_000]
-    long = (unit * 400)[:16_000]
+    # Eight times the length, so that a busy machine's noise (a factor of two or so between two
+    # timings) cannot pass for growth: linear gives about 8, quadratic about 64, cubic about 512.
+    short = (unit * 100)[:4_000]
+    long = (unit * 800)[:32_000]
     ratio = _seconds(navigation, long) / _seconds(navigation, short)
-    assert ratio < 3.0, ratio  # linear: about 2; cubic would be about 8
+    assert ratio < 20.0, ratio
 
 
 def test_numbers_in_a_prompt_become_targets_on_the_object_they_name(navigation):
