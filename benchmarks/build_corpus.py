@@ -192,7 +192,8 @@ def build(raw_dir: Path, blind_dir: Path) -> tuple[dict[str, list[tuple[str, ...
 
 def read_kinds(path: Path) -> dict[int, str]:
     """Raw-file line → the kind a remarks labeller gave it (anything not in ``KINDS``: ``?``)."""
-    return {where: kind.lower() if kind.lower() in KINDS else "?" for where, kind in _numbered(path, "kind")}
+    kinds = ((where, kind.lower()) for where, kind in _numbered(path, "kind"))
+    return {where: kind if kind in KINDS else "?" for where, kind in kinds}
 
 
 def remarks_of(raw_dir: Path, remarks_dir: Path, rows: list[tuple[str, ...]]) -> tuple[list[tuple[str, ...]], dict]:

@@ -85,17 +85,19 @@ def test_the_committed_corpus_is_what_the_builder_writes():
 
 
 def test_the_corpus_is_large_wide_and_split_by_writer():
+    # Each round brings held-out writers no earlier round scored, and the rounds are numbered on.
+    rounds = list(build_corpus.FORMER_HELDOUT.values())
+    assert list(build_corpus.FORMER_HELDOUT) == list(range(1, len(rounds) + 1))
+    assert all(not (set(a) & set(b)) for i, a in enumerate(rounds) for b in rounds[i + 1:] + [build_corpus.HELDOUT])
     stats = json.loads((CORPUS / "stats.json").read_text(encoding="utf-8"))
     for name in ("navigation", "driving"):
         s = stats["experiments"][name]
         assert len(s["writers"]) >= 19 and s["kept"] >= 3000 and s["out_of_scope_share"] >= 0.25
         writers = [set(s["splits"][sp]["writers"]) for sp in ("train", "dev", "heldout")]
         assert not (writers[0] & writers[1] or writers[0] & writers[2] or writers[1] & writers[2])
-        assert writers[2] == {"w85", "w86", "w87", "w88", "w89", "w90", "w91", "w92"} and writers[1] == {"w02", "w05", "w14"}
+        assert writers[2] == set(build_corpus.HELDOUT) and writers[1] == set(build_corpus.DEV)
         # Earlier rounds' held-out writers were scored once, at their round's end; they train since.
-        assert {"w01", "w03", "w06", "w21", "w22", "w23", "w24", "w25", "w26", "w29", "w30", "w31", "w32",
-                "w33", "w34", "w37", "w38", "w39", "w41", "w42", "w43", "w61", "w62", "w63", "w64", "w65",
-                "w66", "w77", "w78", "w79", "w80", "w81", "w82"} <= writers[0]
+        assert set().union(*build_corpus.FORMER_HELDOUT.values()) <= writers[0]
 
 
 def test_a_corpus_file_is_read_one_split_at_a_time(tmp_path):
